@@ -420,7 +420,7 @@ class Lake:
             for f in self.files(table, k):
                 h.update(f"{table}/{k}/{f.rsplit('/', 1)[-1]}\n".encode())
                 with self._fs.open(f, "rb") as fh:
-                    for chunk in iter(lambda fh=fh: fh.read(1 << 20), b""):
+                    while chunk := fh.read(1 << 20):
                         h.update(chunk)
         return h.hexdigest()
 

@@ -222,6 +222,7 @@ _SPECS = [
             ("sigma_xy", _f64),
             ("quality_ok", _bool),
             ("label_source", _str),
+            ("action_source", _str),
         ),
         doc="training example: a front frame with its action and smoothed pose",
     ),
@@ -241,6 +242,10 @@ _SPECS = [
             ("segment_id", _i32),
             ("k", _i32),
             ("negative", _bool),
+            ("frame_idx", _i64),
+            ("step", _i32),
+            ("goal_frame_idx", _i64),
+            ("goal_segment_id", _i32),
         ),
         sort_by=("t_ns", "k"),
         doc="hindsight-relabelled goal: displacement to a future pose, planar body frame at t_ns",
@@ -318,7 +323,9 @@ def spec_of(table: str) -> TableSpec:
     try:
         return TABLES[table]
     except KeyError:
-        raise KeyError(f"unknown lake table {table!r}; known: {', '.join(sorted(TABLES))}") from None
+        raise KeyError(
+            f"unknown lake table {table!r}; known: {', '.join(sorted(TABLES))}"
+        ) from None
 
 
 def schema_of(table: str) -> pa.Schema:
