@@ -182,8 +182,11 @@ _SPECS = [
             ("n_tracks", _i32),
             ("n_inliers", _i32),
             ("source", _str),
+            ("scale_raw", _f64),
+            ("segment_id", _i32),
+            ("frame_idx", _i64),
         ),
-        doc="visual-odometry keyframe; relative motion since the previous keyframe, odometry units",
+        doc="visual-odometry keyframe; body motion (FLU of the previous keyframe) since it, odometry units; scale_est: smoothed sonar scale, odometry units per metre (metres = units / scale_est); scale_raw: one estimate; segment_id: VO segment sharing one scale",
     ),
     TableSpec(
         "poses",

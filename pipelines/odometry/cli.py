@@ -1,0 +1,45 @@
+"""`nav2goal odometry`: smooth logs of a lake (VO, sonar scale, gtsam factor graph)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+__all__ = ["register"]
+
+
+def register(app: typer.Typer) -> None:
+    console = Console()
+
+    @app.command()
+    def odometry(
+        lake: Annotated[Path, typer.Option(help="lake root folder")] = Path("lake"),
+        log: Annotated[str | None, typer.Option(help="one log id (default: every log)")] = None,
+        solver: Annotated[str, typer.Option(help="batch | isam2 | fixed-lag")] = "batch",
+        force_vo: Annotated[bool, typer.Option(help="recompute VO even if stored")] = False,
+    ) -> None:
+        """Recompute smoothed poses: write tables vo and poses."""
+        from pydantic import ValidationError
+
+        from pipelines.odometry.config import OdometryConfig, VOConfig
+        from pipelines.odometry.errors import OdometryError
+        from pipelines.odometry.run import run_odometry
+
+        try:
+            cfg = OdometryConfig(solver=solver, vo=VOConfig(force=force_vo))  # type: ignore[arg-type]
+            summary = run_odometry(lake, log_id=log, config=cfg)
+        except (OdometryError, ValidationError) as e:
+            console.print(f"[red]error:[/red] {str(e).splitlines()[0]}")
+            raise typer.Exit(1) from None
+        for r in summary.logs:
+            console.print(
+                f"{r.log_id}: {r.n_keyframes} keyframes (VO tracked {r.vo_tracked_frac:.0%}, "
+                f"scale from {r.scale_source}), poses {r.n_poses_frame} frame + {r.n_poses_rate} "
+                f"rate, solver {r.solver}; VO {r.vo_s:.1f} s, build {r.build_s:.1f} s, "
+                f"solve {r.solve_s:.1f} s"
+            )
+            for w in r.warnings:
+                console.print(f"[yellow]warning:[/yellow] {w}")

@@ -1,0 +1,105 @@
+"""Configuration of the odometry stage (validated, frozen; units in field names or docs)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+__all__ = ["OdometryConfig", "VOConfig", "ScaleConfig", "GraphConfig", "Solver"]
+
+Solver = Literal["batch", "isam2", "fixed-lag"]
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class VOConfig(_Frozen):
+    """Downward-camera monocular VO (KLT tracks, essential matrix with RANSAC)."""
+
+    max_corners: int = Field(300, ge=10)
+    quality_level: float = Field(0.01, gt=0, lt=1)
+    #: absolute floor on the corner response (min eigenvalue of the 2x2 gradient matrix, of
+    #: the image scaled to [0, 1]); keeps flat sand from yielding "corners" of JPEG noise.
+    min_eigenvalue: float = Field(2e-4, ge=0)
+    min_distance_px: float = Field(4.0, gt=0)
+    min_parallax_px: float = Field(8.0, gt=0)
+    max_keyframe_gap_s: float = Field(0.6, gt=0)
+    min_tracks: int = Field(40, ge=8)
+    min_inliers: int = Field(30, ge=8)
+    min_inlier_ratio: float = Field(0.5, ge=0, le=1)
+    ransac_threshold_px: float = Field(1.0, gt=0)
+    #: VO rotation vs the gyro's between keyframes, beyond which the gyro rotation is used
+    max_rotation_disagreement_deg: float = Field(2.0, gt=0)
+    #: recompute VO even where the lake already holds a `vo` partition for the log
+    force: bool = False
+
+
+class ScaleConfig(_Frozen):
+    """Sonar scale s = mean |p| over the cone / r (odometry units per metre), smoothed over H."""
+
+    half_angle_deg: float = Field(30.0, gt=0, lt=90)
+    horizon: int = Field(10, ge=1)
+    min_cone_points: int = Field(5, ge=1)
+    #: 'paper': mean |p| of cone points, as the paper; 'nearest': a low percentile of |p|,
+    #: matching a sonar that returns the nearest terrain in the cone (see docs/odometry.md).
+    estimator: Literal["paper", "nearest"] = "nearest"
+    nearest_percentile: float = Field(10.0, ge=0, le=100)
+
+
+class GraphConfig(_Frozen):
+    """Noise models of the factor graph (sigmas in SI units, 1-sigma)."""
+
+    thrust_speed_mps: float = Field(0.41, ge=0)
+    speed_sigma_mps: float = Field(0.35, gt=0)
+    #: the current is smooth, so the speed prior's error is correlated over about this long;
+    #: each keyframe's prior sigma is inflated by sqrt(correlation / keyframe interval) so that
+    #: a correlation time's worth of keyframes carries one speed_sigma of information
+    speed_correlation_s: float = Field(2.0, ge=0)
+    depth_sigma_m: float = Field(0.02, gt=0)
+    mag_sigma_rad: float = Field(0.05, gt=0)
+    #: optional attitude factor from the accelerometer's direction; off by default: the IMU
+    #: factor already uses gravity, and motion accelerations bias the accelerometer bias
+    gravity_sigma_rad: float | None = Field(None, gt=0)
+    vo_rot_sigma_rad: float = Field(0.02, gt=0)
+    vo_trans_sigma_m: float = Field(0.02, gt=0)
+    robust: Literal["huber", "cauchy"] = "huber"
+    robust_k: float = Field(1.345, gt=0)
+    gyro_sigma: float = Field(2e-3, gt=0, description="rad/s/sqrt(Hz)")
+    accel_sigma: float = Field(2e-2, gt=0, description="m/s^2/sqrt(Hz)")
+    gyro_bias_rw: float = Field(1e-4, gt=0)
+    accel_bias_rw: float = Field(1e-3, gt=0)
+    #: integration sigma; 1e-4 (variance 1e-8) makes long graphs indeterminant (measured.md)
+    integration_sigma: float = Field(1e-2, gt=0)
+    prior_pos_sigma_m: float = Field(1e-3, gt=0)
+    prior_rot_sigma_rad: float = Field(0.05, gt=0)
+    prior_vel_sigma_mps: float = Field(0.5, gt=0)
+    prior_gyro_bias_sigma: float = Field(0.01, gt=0)
+    prior_accel_bias_sigma: float = Field(0.1, gt=0)
+    #: solves with the speed prior re-centred on the solved attitudes (>= 1)
+    speed_prior_passes: int = Field(2, ge=1)
+    fixed_lag_s: float = Field(20.0, gt=0)
+    #: magnetometer hard-iron offset (tesla, body); None: from log metadata, else estimated
+    hard_iron_t: tuple[float, float, float] | None = None
+    earth_field_t: tuple[float, float, float] = (0.0, 2.2e-5, -4.2e-5)
+    gravity_mps2: float = Field(9.80665, gt=0)
+
+
+class OdometryConfig(_Frozen):
+    """Everything `run_odometry` needs besides the lake and the log."""
+
+    solver: Solver = "batch"
+    rate_hz: float = Field(10.0, gt=0, description="rate of the kind='rate' poses")
+    vo: VOConfig = VOConfig()
+    scale: ScaleConfig = ScaleConfig()
+    graph: GraphConfig = GraphConfig()
+    use_vo: bool = True
+
+    @model_validator(mode="after")
+    def _check(self) -> OdometryConfig:
+        if self.vo.min_inliers > self.vo.max_corners:
+            raise ValueError(
+                f"vo.min_inliers={self.vo.min_inliers} exceeds vo.max_corners={self.vo.max_corners}"
+            )
+        return self

@@ -1,0 +1,214 @@
+"""The factor graph (gtsam): states X(k) Pose3, V(k) world velocity, B(k) IMU bias per keyframe.
+
+Factors, all built-in (no Python CustomFactor):
+- first state: Pose3, velocity and bias priors;
+- IMU: CombinedImuFactor between consecutive keyframes (bias random walk inside);
+- depth: GPSFactor on the position with huge x/y sigmas (a prior on z = -depth);
+- magnetometer: AttitudeFactorPose3, world field direction vs measured body direction;
+- gravity (optional, off by default): AttitudeFactorPose3, world up vs specific force;
+- speed prior: a velocity prior R_k (thrust, 0, 0) with a loose isotropic sigma (the current
+  can be as large as the thrust), re-centred on the solved attitude in later passes;
+- VO: BetweenFactorPose3 of metric body motion (VO translation / sonar scale), robust noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import B, V, X
+from numpy.typing import NDArray
+
+from pipelines.odometry.config import GraphConfig
+
+__all__ = ["GraphInputs", "StateFactors", "build_factors", "preintegrate", "imu_params"]
+
+F64 = NDArray[np.float64]
+BoolA = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class GraphInputs:
+    """Measurements at n keyframes (times ``t`` in seconds from the log start).
+
+    ``vo_ok[k]`` says a metric relative body motion (``vo_r[k]``, ``vo_t[k]`` metres, in the
+    body frame of keyframe k-1) links keyframes k-1 and k. NaN rows mean "no measurement".
+    ``init_*`` is the initial estimate (dead reckoning).
+    """
+
+    t: F64
+    imu_t: F64
+    gyro: F64
+    accel: F64
+    depth: F64
+    mag: F64
+    accel_kf: F64
+    vo_ok: BoolA
+    vo_r: F64
+    vo_t: F64
+    init_r: F64
+    init_p: F64
+    init_v: F64
+    b_world: F64 = field(default_factory=lambda: np.array([0.0, 2.2e-5, -4.2e-5]))
+
+    @property
+    def n(self) -> int:
+        return int(self.t.shape[0])
+
+
+@dataclass
+class StateFactors:
+    """Factors and initial values that enter with state k (what an incremental solver adds)."""
+
+    k: int
+    factors: gtsam.NonlinearFactorGraph
+    values: gtsam.Values
+    pim: gtsam.PreintegratedCombinedMeasurements | None
+
+
+def imu_params(cfg: GraphConfig) -> gtsam.PreintegrationCombinedParams:
+    """Preintegration parameters: z-up world (MakeSharedU), noise densities from ``cfg``."""
+    p = gtsam.PreintegrationCombinedParams.MakeSharedU(cfg.gravity_mps2)
+    i3 = np.eye(3)
+    p.setGyroscopeCovariance(i3 * cfg.gyro_sigma**2)
+    p.setAccelerometerCovariance(i3 * cfg.accel_sigma**2)
+    p.setIntegrationCovariance(i3 * cfg.integration_sigma**2)
+    p.setBiasOmegaCovariance(i3 * cfg.gyro_bias_rw**2)
+    p.setBiasAccCovariance(i3 * cfg.accel_bias_rw**2)
+    return p
+
+
+def preintegrate(
+    params: gtsam.PreintegrationCombinedParams,
+    imu_t: F64,
+    gyro: F64,
+    accel: F64,
+    t0: float,
+    t1: float,
+    bias: gtsam.imuBias.ConstantBias | None = None,
+) -> gtsam.PreintegratedCombinedMeasurements:
+    """Integrate the IMU over [t0, t1]: each sample holds until the next (zero-order hold)."""
+    pim = gtsam.PreintegratedCombinedMeasurements(params, bias or gtsam.imuBias.ConstantBias())
+    i = max(int(np.searchsorted(imu_t, t0, side="right")) - 1, 0)
+    j = int(np.searchsorted(imu_t, t1, side="left"))
+    for s in range(i, max(j, i + 1)):
+        a = max(imu_t[s], t0) if s > i else t0
+        b = min(imu_t[s + 1], t1) if s + 1 < len(imu_t) else t1
+        if b > a:
+            pim.integrateMeasurement(accel[s], gyro[s], b - a)
+    return pim
+
+
+def _speed_mean(r: F64, cfg: GraphConfig) -> F64:
+    return np.asarray(r @ np.array([cfg.thrust_speed_mps, 0.0, 0.0]), dtype=float)
+
+
+def _vo_noise(cfg: GraphConfig, trans_m: float) -> gtsam.noiseModel.Base:
+    sig = np.array(
+        [cfg.vo_rot_sigma_rad] * 3 + [cfg.vo_trans_sigma_m + 0.1 * trans_m] * 3, dtype=float
+    )
+    base = gtsam.noiseModel.Diagonal.Sigmas(sig)
+    est = (
+        gtsam.noiseModel.mEstimator.Huber.Create(cfg.robust_k)
+        if cfg.robust == "huber"
+        else gtsam.noiseModel.mEstimator.Cauchy.Create(cfg.robust_k)
+    )
+    return gtsam.noiseModel.Robust.Create(est, base)
+
+
+def state_measurement_factors(
+    k: int, inp: GraphInputs, cfg: GraphConfig, r_speed: F64
+) -> gtsam.NonlinearFactorGraph:
+    """Unary factors of state k: depth, magnetometer, gravity, speed prior (centred on r_speed)."""
+    g = gtsam.NonlinearFactorGraph()
+    if np.isfinite(inp.depth[k]):
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([1e4, 1e4, cfg.depth_sigma_m]))
+        g.add(gtsam.GPSFactor(X(k), np.array([0.0, 0.0, -inp.depth[k]]), noise))
+    if np.all(np.isfinite(inp.mag[k])) and np.linalg.norm(inp.mag[k]) > 0:
+        g.add(
+            gtsam.AttitudeFactorPose3(
+                X(k),
+                gtsam.Unit3(inp.b_world),
+                gtsam.noiseModel.Isotropic.Sigma(2, cfg.mag_sigma_rad),
+                gtsam.Unit3(inp.mag[k]),
+            )
+        )
+    if cfg.gravity_sigma_rad is not None and np.all(np.isfinite(inp.accel_kf[k])):
+        g.add(
+            gtsam.AttitudeFactorPose3(
+                X(k),
+                gtsam.Unit3(np.array([0.0, 0.0, 1.0])),
+                gtsam.noiseModel.Isotropic.Sigma(2, cfg.gravity_sigma_rad),
+                gtsam.Unit3(inp.accel_kf[k]),
+            )
+        )
+    dt = float(np.median(np.diff(inp.t))) if inp.n > 1 else 1.0
+    inflate = np.sqrt(max(cfg.speed_correlation_s / max(dt, 1e-6), 1.0))
+    g.add(
+        gtsam.PriorFactorVector(
+            V(k),
+            _speed_mean(r_speed, cfg),
+            gtsam.noiseModel.Isotropic.Sigma(3, cfg.speed_sigma_mps * inflate),
+        )
+    )
+    return g
+
+
+def build_factors(
+    inp: GraphInputs,
+    cfg: GraphConfig,
+    *,
+    r_speed: F64 | None = None,
+    use_vo: bool = True,
+) -> list[StateFactors]:
+    """Per-state factor groups (state k brings its unary factors and the links from k-1).
+
+    ``r_speed`` (n, 3, 3): attitudes the speed prior is centred on (default ``inp.init_r``).
+    """
+    params = imu_params(cfg)
+    r_speed = inp.init_r if r_speed is None else r_speed
+    out: list[StateFactors] = []
+    for k in range(inp.n):
+        g = state_measurement_factors(k, inp, cfg, r_speed[k])
+        vals = gtsam.Values()
+        vals.insert(X(k), gtsam.Pose3(gtsam.Rot3(inp.init_r[k]), inp.init_p[k]))
+        vals.insert(V(k), np.asarray(inp.init_v[k], dtype=float))
+        vals.insert(B(k), gtsam.imuBias.ConstantBias())
+        pim = None
+        if k == 0:
+            sig = [cfg.prior_rot_sigma_rad] * 3 + [cfg.prior_pos_sigma_m] * 3
+            g.add(
+                gtsam.PriorFactorPose3(
+                    X(0),
+                    gtsam.Pose3(gtsam.Rot3(inp.init_r[0]), inp.init_p[0]),
+                    gtsam.noiseModel.Diagonal.Sigmas(np.array(sig)),
+                )
+            )
+            g.add(
+                gtsam.PriorFactorVector(
+                    V(0),
+                    np.asarray(inp.init_v[0], dtype=float),
+                    gtsam.noiseModel.Isotropic.Sigma(3, cfg.prior_vel_sigma_mps),
+                )
+            )
+            bsig = [cfg.prior_accel_bias_sigma] * 3 + [cfg.prior_gyro_bias_sigma] * 3
+            g.add(
+                gtsam.PriorFactorConstantBias(
+                    B(0),
+                    gtsam.imuBias.ConstantBias(),
+                    gtsam.noiseModel.Diagonal.Sigmas(np.array(bsig)),
+                )
+            )
+        else:
+            pim = preintegrate(params, inp.imu_t, inp.gyro, inp.accel, inp.t[k - 1], inp.t[k])
+            g.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
+            if use_vo and inp.vo_ok[k]:
+                rel = gtsam.Pose3(gtsam.Rot3(inp.vo_r[k]), inp.vo_t[k])
+                g.add(
+                    gtsam.BetweenFactorPose3(
+                        X(k - 1), X(k), rel, _vo_noise(cfg, float(np.linalg.norm(inp.vo_t[k])))
+                    )
+                )
+        out.append(StateFactors(k, g, vals, pim))
+    return out

@@ -1,0 +1,227 @@
+"""Solvers over the factor groups of graph.py: batch LM, iSAM2, fixed-lag smoother.
+
+Each returns a :class:`GraphSolution` with the estimates and 1-sigma marginal position
+sigmas in the world frame (metres).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import B, V, X
+from numpy.typing import NDArray
+
+from pipelines.odometry.config import GraphConfig, Solver
+from pipelines.odometry.graph import GraphInputs, build_factors
+
+__all__ = ["GraphSolution", "solve", "solve_batch", "solve_isam2", "solve_fixed_lag"]
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class GraphSolution:
+    """Smoothed states at the keyframes (world frame) and timing figures."""
+
+    t: F64
+    p: F64  # (n, 3) m
+    r: F64  # (n, 3, 3) body to world
+    v: F64  # (n, 3) m/s
+    bias: F64  # (n, 6) accel then gyro
+    sigma_p: F64  # (n, 3) m, world axes
+    solver: str
+    error_before: float
+    error_after: float
+    build_s: float
+    solve_s: float
+    marginals_s: float
+    n_factors: int
+
+
+def _merge(groups: list[gtsam.NonlinearFactorGraph]) -> gtsam.NonlinearFactorGraph:
+    g = gtsam.NonlinearFactorGraph()
+    for h in groups:
+        g.push_back(h)
+    return g
+
+
+def _world_sigma(r: F64, cov6: F64) -> F64:
+    c = r @ cov6[3:, 3:] @ r.T
+    return np.sqrt(np.maximum(np.diag(c), 0.0))
+
+
+def _extract(vals: gtsam.Values, n: int) -> tuple[F64, F64, F64, F64]:
+    p = np.zeros((n, 3))
+    r = np.zeros((n, 3, 3))
+    v = np.zeros((n, 3))
+    b = np.zeros((n, 6))
+    for k in range(n):
+        pose = vals.atPose3(X(k))
+        p[k] = pose.translation()
+        r[k] = pose.rotation().matrix()
+        v[k] = vals.atVector(V(k))
+        b[k] = vals.atConstantBias(B(k)).vector()
+    return p, r, v, b
+
+
+def solve_batch(
+    inp: GraphInputs, cfg: GraphConfig, *, use_vo: bool = True, marginals: bool = True
+) -> GraphSolution:
+    """Levenberg-Marquardt over the whole log; the speed prior is re-centred between passes."""
+    t0 = time.perf_counter()
+    groups = build_factors(inp, cfg, use_vo=use_vo)
+    graph = _merge([s.factors for s in groups])
+    init = gtsam.Values()
+    for s in groups:
+        init.insert(s.values)
+    build_s = time.perf_counter() - t0
+    err0 = graph.error(init)
+    t1 = time.perf_counter()
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(100)
+    params.setRelativeErrorTol(1e-6)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, init, params).optimize()
+    for _ in range(cfg.speed_prior_passes - 1):
+        _, r, _, _ = _extract(result, inp.n)
+        groups = build_factors(inp, cfg, r_speed=r, use_vo=use_vo)
+        graph = _merge([s.factors for s in groups])
+        result = gtsam.LevenbergMarquardtOptimizer(graph, result, params).optimize()
+    solve_s = time.perf_counter() - t1
+    p, r, v, b = _extract(result, inp.n)
+    t2 = time.perf_counter()
+    sig = np.full((inp.n, 3), np.nan)
+    if marginals:
+        m = gtsam.Marginals(graph, result)
+        for k in range(inp.n):
+            sig[k] = _world_sigma(r[k], m.marginalCovariance(X(k)))
+    return GraphSolution(
+        inp.t, p, r, v, b, sig, "batch", err0, graph.error(result), build_s, solve_s,
+        time.perf_counter() - t2, graph.size(),
+    )  # fmt: skip
+
+
+def _predict(
+    vals: gtsam.Values, k: int, pim: gtsam.PreintegratedCombinedMeasurements
+) -> tuple[gtsam.Pose3, F64, gtsam.imuBias.ConstantBias]:
+    bias = vals.atConstantBias(B(k - 1))
+    nav = pim.predict(gtsam.NavState(vals.atPose3(X(k - 1)), vals.atVector(V(k - 1))), bias)
+    return nav.pose(), nav.velocity(), bias
+
+
+def _incremental(
+    inp: GraphInputs, cfg: GraphConfig, *, use_vo: bool, lag_s: float | None
+) -> GraphSolution:
+    t0 = time.perf_counter()
+    groups = build_factors(inp, cfg, use_vo=use_vo)
+    build_s = time.perf_counter() - t0
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(0.01)
+    params.relinearizeSkip = 1
+    smoother = (
+        gtsam.ISAM2(params) if lag_s is None else gtsam.IncrementalFixedLagSmoother(lag_s, params)
+    )
+    n = inp.n
+    p = np.zeros((n, 3))
+    r = np.zeros((n, 3, 3))
+    v = np.zeros((n, 3))
+    b = np.zeros((n, 6))
+    sig = np.full((n, 3), np.nan)
+    done = np.zeros(n, bool)
+    latest = gtsam.Values()
+    err0 = 0.0
+    t1 = time.perf_counter()
+    marg_s = 0.0
+    oldest = 0
+
+    def record(est: gtsam.Values, k: int) -> None:
+        nonlocal marg_s
+        pose = est.atPose3(X(k))
+        p[k], r[k] = pose.translation(), pose.rotation().matrix()
+        v[k] = est.atVector(V(k))
+        b[k] = est.atConstantBias(B(k)).vector()
+        tm = time.perf_counter()
+        sig[k] = _world_sigma(r[k], smoother.marginalCovariance(X(k)))
+        marg_s += time.perf_counter() - tm
+        done[k] = True
+
+    for s in groups:
+        k = s.k
+        vals = gtsam.Values()
+        factors = s.factors
+        if k == 0:
+            vals = s.values
+        else:
+            # initialise from the IMU prediction; re-centre the speed prior on it
+            assert s.pim is not None
+            pose, vel, bias = _predict(latest, k, s.pim)
+            vals.insert(X(k), pose)
+            vals.insert(V(k), vel)
+            vals.insert(B(k), bias)
+            rs = inp.init_r.copy()
+            rs[k] = pose.rotation().matrix()
+            factors = build_factors_for(inp, cfg, k, rs, s)
+        err0 += factors.error(_union(latest, vals))
+        if lag_s is None:
+            smoother.update(factors, vals)
+            latest = smoother.calculateEstimate()
+        else:
+            stamps = {X(k): inp.t[k], V(k): inp.t[k], B(k): inp.t[k]}
+            smoother.update(factors, vals, stamps)
+            latest = smoother.calculateEstimate()
+            while oldest < k and inp.t[k] - inp.t[oldest] >= lag_s * 0.95:
+                record(latest, oldest)
+                oldest += 1
+    solve_s = time.perf_counter() - t1 - marg_s
+    for k in range(n):
+        if not done[k]:
+            record(latest, k)
+    return GraphSolution(
+        inp.t, p, r, v, b, sig, "isam2" if lag_s is None else "fixed-lag", err0, float("nan"),
+        build_s, solve_s, marg_s, sum(s.factors.size() for s in groups),
+    )  # fmt: skip
+
+
+def _union(a: gtsam.Values, b: gtsam.Values) -> gtsam.Values:
+    merged = gtsam.Values(a)
+    merged.insert(b)
+    return merged
+
+
+def build_factors_for(
+    inp: GraphInputs, cfg: GraphConfig, k: int, r_speed: F64, s: object
+) -> gtsam.NonlinearFactorGraph:
+    """State k's factors with the speed prior centred on ``r_speed[k]`` (incremental solvers)."""
+    from pipelines.odometry.graph import StateFactors, state_measurement_factors
+
+    assert isinstance(s, StateFactors)
+    g = state_measurement_factors(k, inp, cfg, r_speed[k])
+    # keep the link factors (IMU, VO) of the prebuilt group: they are its non-unary factors
+    for i in range(s.factors.size()):
+        f = s.factors.at(i)
+        if len(f.keys()) > 1:
+            g.add(f)
+    return g
+
+
+def solve_isam2(inp: GraphInputs, cfg: GraphConfig, *, use_vo: bool = True) -> GraphSolution:
+    """iSAM2 over the whole log, one update per keyframe; final smoothed estimate."""
+    return _incremental(inp, cfg, use_vo=use_vo, lag_s=None)
+
+
+def solve_fixed_lag(inp: GraphInputs, cfg: GraphConfig, *, use_vo: bool = True) -> GraphSolution:
+    """gtsam's IncrementalFixedLagSmoother; each state is reported as it leaves the window."""
+    return _incremental(inp, cfg, use_vo=use_vo, lag_s=cfg.fixed_lag_s)
+
+
+def solve(
+    inp: GraphInputs, cfg: GraphConfig, solver: Solver, *, use_vo: bool = True
+) -> GraphSolution:
+    """Dispatch on the solver name."""
+    if solver == "batch":
+        return solve_batch(inp, cfg, use_vo=use_vo)
+    if solver == "isam2":
+        return solve_isam2(inp, cfg, use_vo=use_vo)
+    return solve_fixed_lag(inp, cfg, use_vo=use_vo)

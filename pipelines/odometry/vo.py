@@ -1,0 +1,262 @@
+"""Monocular visual odometry on the downward camera (OpenCV), pure: images in, keyframes out.
+
+Per frame: KLT tracks (calcOpticalFlowPyrLK, forward-backward checked). A keyframe is taken
+when the median parallax since the last keyframe reaches ``min_parallax_px``, when the tracks
+thin out, or after ``max_keyframe_gap_s``. At a keyframe: essential matrix with RANSAC
+(findEssentialMat / recoverPose), inliers triangulated in the camera frame of the new
+keyframe. Translations are in *odometry units*: the first pair of a tracked segment has unit
+baseline; later pairs are rescaled so that points seen by both pairs keep their distance, so
+one segment has one (slowly drifting) scale, as DSO's. ``tracked`` is False where the motion
+could not be estimated honestly (too few tracks, inliers or parallax): over sand VO says so.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from pipelines.odometry.config import VOConfig
+
+__all__ = ["VOKeyframes", "VisualOdometry", "run_vo", "decode_gray"]
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+_LK = dict(
+    winSize=(15, 15),
+    maxLevel=2,
+    criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03),
+)
+
+
+def decode_gray(data: bytes) -> NDArray[np.uint8]:
+    """JPEG/PNG bytes -> grey uint8 image."""
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise ValueError("image bytes do not decode")
+    return img
+
+
+@dataclass
+class VOKeyframes:
+    """Keyframes; row k's motion is from keyframe k-1 to k (row 0: none, tracked False).
+
+    ``r_cam[k]``, ``t_cam[k]``: pose of camera k in camera k-1's frame (OpenCV camera axes),
+    translation in odometry units. ``points[k]``: triangulated inliers in camera k's frame
+    (units), or an empty (0, 3) array.
+    """
+
+    t_ns: I64
+    frame_idx: I64
+    tracked: NDArray[np.bool_]
+    n_tracks: NDArray[np.int32]
+    n_inliers: NDArray[np.int32]
+    segment: NDArray[np.int32]
+    r_cam: F64
+    t_cam: F64
+    points: list[F64] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return int(self.t_ns.shape[0])
+
+
+class VisualOdometry:
+    """Streaming VO: feed frames in time order with :meth:`push`, then :meth:`result`."""
+
+    def __init__(
+        self,
+        k: F64,
+        config: VOConfig = VOConfig(),  # noqa: B008
+        rotation_prior: Callable[[int, int], F64] | None = None,
+    ) -> None:
+        self.k = np.asarray(k, dtype=float)
+        self.rotation_prior = rotation_prior
+        self.cfg = config
+        self._prev: NDArray[np.uint8] | None = None
+        self._pts = np.zeros((0, 2), np.float32)  # current positions of live tracks
+        self._kf_pts = np.zeros((0, 2), np.float32)  # their positions at the last keyframe
+        self._ids = np.zeros(0, np.int64)
+        self._next_id = 0
+        self._kf_t: int | None = None
+        self._prev_depth: dict[int, float] = {}  # track id -> distance at last keyframe (units)
+        self._segment = -1
+        self._last_tracked = False
+        self._rows: list[tuple[int, int, bool, int, int, int, F64, F64, F64]] = []
+
+    # -- features -------------------------------------------------------------------
+    def _detect(self, img: NDArray[np.uint8]) -> None:
+        c = self.cfg
+        need = c.max_corners - len(self._pts)
+        if need <= 0:
+            return
+        mask = np.full(img.shape, 255, np.uint8)
+        for x, y in self._pts:
+            cv2.circle(mask, (int(x), int(y)), int(c.min_distance_px * 2), 0, -1)
+        corners = cv2.goodFeaturesToTrack(
+            img, need, c.quality_level, c.min_distance_px, mask=mask, blockSize=3
+        )
+        if corners is None:
+            return
+        corners = corners.reshape(-1, 2)
+        if c.min_eigenvalue > 0:
+            eig = cv2.cornerMinEigenVal(img.astype(np.float32) / 255.0, 3)
+            keep = eig[corners[:, 1].astype(int), corners[:, 0].astype(int)] >= c.min_eigenvalue
+            corners = corners[keep]
+        ids = np.arange(self._next_id, self._next_id + len(corners))
+        self._next_id += len(corners)
+        self._pts = np.vstack([self._pts, corners]).astype(np.float32)
+        self._kf_pts = np.vstack([self._kf_pts, corners]).astype(np.float32)
+        self._ids = np.concatenate([self._ids, ids])
+
+    def _track(self, img: NDArray[np.uint8]) -> None:
+        if self._prev is None or len(self._pts) == 0:
+            return
+        p0 = self._pts.reshape(-1, 1, 2)
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(self._prev, img, p0, None, **_LK)  # type: ignore[call-overload]
+        pb, st2, _ = cv2.calcOpticalFlowPyrLK(img, self._prev, p1, None, **_LK)  # type: ignore[call-overload]
+        fb = np.linalg.norm((pb - p0).reshape(-1, 2), axis=1)
+        h, w = img.shape
+        q = p1.reshape(-1, 2)
+        ok = (st.ravel() == 1) & (st2.ravel() == 1) & (fb < 0.7)
+        ok &= (q[:, 0] >= 0) & (q[:, 0] < w) & (q[:, 1] >= 0) & (q[:, 1] < h)
+        self._pts, self._kf_pts, self._ids = q[ok], self._kf_pts[ok], self._ids[ok]
+
+    # -- keyframes ------------------------------------------------------------------
+    def push(self, t_ns: int, frame_idx: int, img: NDArray[np.uint8]) -> None:
+        """Process one frame (grey uint8)."""
+        c = self.cfg
+        self._track(img)
+        self._prev = img
+        if self._kf_t is None:
+            self._keyframe(t_ns, frame_idx, img, first=True)
+            return
+        par = (
+            float(np.median(np.linalg.norm(self._pts - self._kf_pts, axis=1)))
+            if len(self._pts)
+            else 0.0
+        )
+        gap = (t_ns - self._kf_t) * 1e-9
+        if par >= c.min_parallax_px or gap >= c.max_keyframe_gap_s or len(self._pts) < c.min_tracks:
+            self._keyframe(t_ns, frame_idx, img, parallax=par)
+
+    def _keyframe(
+        self, t_ns: int, frame_idx: int, img: NDArray[np.uint8], *, first: bool = False,
+        parallax: float = 0.0,
+    ) -> None:  # fmt: skip
+        c = self.cfg
+        n = len(self._pts)
+        eye, zero, empty = np.eye(3), np.zeros(3), np.zeros((0, 3))
+        row = (t_ns, frame_idx, False, n, 0, self._segment, eye, zero, empty)
+        depths: dict[int, float] = {}
+        if not first and n >= c.min_tracks and parallax >= 0.5 * c.min_parallax_px:
+            prior = (
+                self.rotation_prior(self._kf_t, t_ns)
+                if self.rotation_prior is not None and self._kf_t is not None
+                else None
+            )
+            res = self._motion(prior)
+            if res is not None:
+                r_cam, t_cam, pts_k, ids, n_in = res
+                if not self._last_tracked:
+                    self._segment += 1
+                    self._prev_depth = {}
+                common = [i for i, d in enumerate(ids) if int(d) in self._prev_depth]
+                if self._last_tracked and len(common) >= 5:
+                    # distances at keyframe k-1 seen by both pairs fix the relative scale
+                    p_prev = (pts_k[common] - t_cam) @ r_cam  # back into camera k-1
+                    ratio = np.median(
+                        [self._prev_depth[int(ids[i])] for i in common]
+                        / np.linalg.norm(p_prev, axis=1)
+                    )
+                    t_cam, pts_k = t_cam * ratio, pts_k * ratio
+                elif self._last_tracked:
+                    self._segment += 1  # no shared points: a new scale
+                depths = {int(d): float(np.linalg.norm(p)) for d, p in zip(ids, pts_k, strict=True)}
+                row = (t_ns, frame_idx, True, n, n_in, self._segment, r_cam, t_cam, pts_k)
+        self._last_tracked = bool(row[2])
+        self._prev_depth = depths
+        self._rows.append(row)
+        self._kf_t = t_ns
+        self._kf_pts = self._pts.copy()
+        self._detect(img)
+
+    def _motion(self, prior: F64 | None) -> tuple[F64, F64, F64, I64, int] | None:
+        """Relative motion; ``prior``: camera k in camera k-1 rotation from the gyro, if any.
+
+        Over near-planar ground the essential matrix has a twin solution that fits every
+        point; recoverPose then finds few points in front of both cameras. Where the vision
+        rotation disagrees with the gyro by more than ``max_rotation_disagreement_deg`` or
+        the cheirality count is low, the translation is re-solved with the gyro rotation
+        (t is orthogonal to (R x1) x x2 for every inlier) and checked the same way.
+        """
+        c = self.cfg
+        a = self._kf_pts.astype(np.float64)
+        b = self._pts.astype(np.float64)
+        e, mask = cv2.findEssentialMat(
+            a, b, self.k, method=cv2.RANSAC, prob=0.999, threshold=c.ransac_threshold_px
+        )
+        if e is None or mask is None or e.shape[0] < 3:
+            return None
+        n_in, r, t, mask2 = cv2.recoverPose(e[:3], a, b, self.k, mask=mask.copy())
+        if prior is not None:
+            r_gyro = prior.T  # x_k = R x_{k-1}
+            ang = np.degrees(np.linalg.norm(cv2.Rodrigues(r @ r_gyro.T)[0]))
+            if ang > c.max_rotation_disagreement_deg or n_in < c.min_inlier_ratio * len(a):
+                m = mask.ravel() > 0
+                ka = np.linalg.inv(self.k)
+                u1 = (np.c_[a, np.ones(len(a))] @ ka.T)[m]
+                u2 = (np.c_[b, np.ones(len(b))] @ ka.T)[m]
+                nrm = np.cross(u1 @ r_gyro.T, u2)
+                if len(nrm) < 8:
+                    return None
+                t_dir = np.linalg.svd(nrm)[2][-1]
+                tx = np.array(
+                    [[0, -t_dir[2], t_dir[1]], [t_dir[2], 0, -t_dir[0]], [-t_dir[1], t_dir[0], 0]]
+                )
+                n_in, r, t, mask2 = cv2.recoverPose(tx @ r_gyro, a, b, self.k, mask=mask.copy())
+                ang = np.degrees(np.linalg.norm(cv2.Rodrigues(r @ r_gyro.T)[0]))
+                if ang > c.max_rotation_disagreement_deg:
+                    return None
+        inl = mask2.ravel() > 0
+        if n_in < c.min_inliers or n_in < c.min_inlier_ratio * len(a):
+            return None
+        # x_k = r x_{k-1} + t ; triangulate in camera k-1, express in camera k
+        p1 = self.k @ np.hstack([np.eye(3), np.zeros((3, 1))])
+        p2 = self.k @ np.hstack([r, t])
+        xh = cv2.triangulatePoints(p1, p2, a[inl].T, b[inl].T)
+        x1 = (xh[:3] / xh[3]).T
+        x2 = x1 @ r.T + t.ravel()
+        good = (x1[:, 2] > 0) & (x2[:, 2] > 0) & np.all(np.isfinite(x2), axis=1)
+        r_rel = r.T  # camera k in camera k-1
+        t_rel = (-r.T @ t).ravel()
+        return r_rel, t_rel, x2[good], self._ids[inl][good], int(n_in)
+
+    def result(self) -> VOKeyframes:
+        rows = self._rows
+        return VOKeyframes(
+            t_ns=np.array([r[0] for r in rows], np.int64),
+            frame_idx=np.array([r[1] for r in rows], np.int64),
+            tracked=np.array([r[2] for r in rows], bool),
+            n_tracks=np.array([r[3] for r in rows], np.int32),
+            n_inliers=np.array([r[4] for r in rows], np.int32),
+            segment=np.array([r[5] for r in rows], np.int32),
+            r_cam=np.array([r[6] for r in rows], float).reshape(-1, 3, 3),
+            t_cam=np.array([r[7] for r in rows], float).reshape(-1, 3),
+            points=[r[8] for r in rows],
+        )
+
+
+def run_vo(
+    frames: Iterable[tuple[int, int, NDArray[np.uint8]]],
+    k: F64,
+    config: VOConfig = VOConfig(),  # noqa: B008
+) -> VOKeyframes:
+    """VO over ``(t_ns, frame_idx, grey image)`` in time order with intrinsics ``k`` (3x3)."""
+    vo = VisualOdometry(k, config)
+    for t_ns, idx, img in frames:
+        vo.push(t_ns, idx, img)
+    return vo.result()
