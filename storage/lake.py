@@ -27,6 +27,7 @@ from typing import Any
 import fsspec
 import polars as pl
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from storage.errors import LakeError, SchemaError
@@ -78,8 +79,13 @@ def conform(table: str, data: pa.Table | pl.DataFrame | Mapping[str, Any]) -> pa
 
 
 def _sort(spec: TableSpec, t: pa.Table) -> pa.Table:
+    """``t`` in the table's sort order; no copy where it is sorted already."""
     if not spec.sort_by or t.num_rows < 2:
         return t
+    if len(spec.sort_by) == 1:
+        col = t.column(spec.sort_by[0])
+        if col.null_count == 0 and pc.all(pc.greater_equal(col[1:], col[:-1])).as_py():
+            return t
     return t.sort_by([(c, "ascending") for c in spec.sort_by])
 
 
@@ -287,6 +293,8 @@ class Lake:
                 compression=_compression(spec),
                 row_group_size=max(1, min(t.num_rows, 1 << 20)),
                 use_dictionary=["log_id", "camera", "encoding", "source", "solver", "kind"],
+                # Min/max of image bytes help no reader and cost a pass over them.
+                write_statistics=[f.name for f in spec.schema if f.type != pa.binary()],
             )
 
     def _resort(self, spec: TableSpec, staged: str, n_files: int) -> None:

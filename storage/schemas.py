@@ -70,6 +70,7 @@ _SPECS = [
             ("n_converted", _i64),
             ("tables", pa.list_(_str)),
             ("metadata_json", _str),
+            ("config_hash", _str),
         ),
         sort_by=(),
         doc="one row per ingested log",
