@@ -1,0 +1,73 @@
+"""``nav2goal simulate-logs``: swim sample runs in the reef simulator and write MCAP logs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+__all__ = ["register"]
+
+console = Console()
+
+
+def simulate_logs(
+    out: Annotated[Path, typer.Option(help="folder for the MCAP logs")],
+    seed: Annotated[int, typer.Option(help="world seed (and run seed)")] = 0,
+    minutes: Annotated[float, typer.Option(help="simulated minutes per log")] = 1.0,
+    world: Annotated[str, typer.Option(help="preset: calm, surge, murky, sandy")] = "calm",
+    policy: Annotated[str, typer.Option(help="who drives: expert")] = "expert",
+    n_logs: Annotated[int, typer.Option(help="runs in the same world (run index 0..N-1)")] = 1,
+    preview: Annotated[bool, typer.Option(help="also write a PNG contact sheet per log")] = False,
+) -> None:
+    """Swim runs in a seeded reef and write one ROS 2 MCAP log per run."""
+    from pipelines.sim.config import PRESETS
+    from pipelines.sim.errors import SimError
+    from pipelines.sim.logwriter import log_name, swim
+    from pipelines.sim.preview import write_preview
+    from pipelines.sim.world import World
+
+    if world not in PRESETS:
+        console.print(f"[red]error:[/red] unknown --world {world!r}; one of {', '.join(PRESETS)}")
+        raise typer.Exit(2)
+    if policy != "expert":
+        console.print(f"[red]error:[/red] unknown --policy {policy!r}; only 'expert' is built in")
+        raise typer.Exit(2)
+    if minutes <= 0 or n_logs < 1 or seed < 0:
+        console.print("[red]error:[/red] --minutes must be > 0, --n-logs >= 1, --seed >= 0")
+        raise typer.Exit(2)
+    try:
+        w = World.from_preset(world, seed)
+        table = Table("log", "minutes", "messages", "MB", "collisions", "coral under")
+        for i in range(n_logs):
+            path = out / log_name(world, seed, i)
+            run = swim(
+                w,
+                seed=seed,
+                seconds=minutes * 60,
+                run_index=i,
+                out=path,
+                n_previews=4 if preview else 0,
+            )
+            if preview:
+                write_preview(path.with_suffix(".png"), w, run)
+            table.add_row(
+                str(path),
+                f"{minutes:g}",
+                str(run.n_messages),
+                f"{path.stat().st_size / 1e6:.1f}",
+                str(run.collisions),
+                f"{run.coral_under:.0%}",
+            )
+    except (SimError, OSError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(1) from None
+    console.print(table)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the simulator's commands to the main app."""
+    app.command("simulate-logs")(simulate_logs)

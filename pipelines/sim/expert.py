@@ -1,0 +1,132 @@
+"""The privileged expert (as the paper's simulation): PID steering towards the nearest coral in
+the front camera's field of view using the hidden coral map, terrain following at about 1 m
+above the reef, obstacle avoidance preferring pitch over yaw, and turning back at the edges."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipelines.sim.config import SimConfig
+from pipelines.sim.robot import RobotState
+from pipelines.sim.world import World
+
+__all__ = ["Expert", "ExpertConfig"]
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Gains and set points of the expert (metres, radians, seconds)."""
+
+    altitude_m: float = 1.0
+    yaw_kp: float = 0.6
+    yaw_kd: float = 0.25
+    yaw_ki: float = 0.02
+    pitch_lookahead_m: float = 2.5
+    edge_margin_m: float = 12.0
+    view_range_m: float = 25.0
+    wander_hold_s: tuple[float, float] = (2.0, 5.0)
+
+
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+@dataclass
+class Expert:
+    """Call ``act(state)`` once per control step; returns (yaw_class, pitch_class)."""
+
+    world: World
+    cfg: SimConfig
+    rng: np.random.Generator
+    ecfg: ExpertConfig = field(default_factory=ExpertConfig)
+
+    def __post_init__(self) -> None:
+        heads = self.world.heads
+        coral_heads = heads.xy[~heads.is_rock]
+        self.targets = np.concatenate([self.world.patch_xy, coral_heads], axis=0)
+        self._prev_err: float | None = None
+        self._integral = 0.0
+        self._wander_class = 0
+        self._wander_until = -1.0
+
+    def _bearing(self, s: RobotState, xy: np.ndarray) -> np.ndarray:
+        d = xy - s.position[:2]
+        a = np.arctan2(d[..., 1], d[..., 0]) - s.yaw
+        out: np.ndarray = np.arctan2(np.sin(a), np.cos(a))
+        return out
+
+    def _yaw_target(self, s: RobotState) -> float | None:
+        """Bearing error (rad) to steer on, or None to wander."""
+        w = self.world
+        x, y = float(s.position[0]), float(s.position[1])
+        if not bool(w.inside(x, y, self.ecfg.edge_margin_m)):
+            c = np.array([w.size / 2, w.size / 2])
+            return float(self._bearing(s, c))
+        d = np.hypot(*(self.targets - s.position[:2]).T)
+        b = self._bearing(s, self.targets)
+        half = math.radians(self.cfg.front.hfov_deg) / 2
+        seen = (np.abs(b) < half) & (d < self.ecfg.view_range_m) & (d > 2.0)
+        if seen.any():
+            i = int(np.argmin(np.where(seen, d, np.inf)))
+            return float(b[i])
+        near = (d > 2.0) & (d < 40.0)
+        if near.any():
+            i = int(np.argmin(np.where(near, d, np.inf)))
+            return float(np.clip(b[i], -0.3, 0.3))  # a gentle turn towards coral out of view
+        return None
+
+    def act(self, s: RobotState) -> tuple[int, int]:
+        rc = self.cfg.robot
+        dt = 1.0 / self.cfg.control_hz
+        err = self._yaw_target(s)
+        if err is None:
+            if s.t >= self._wander_until:
+                self._wander_class = int(self.rng.integers(-1, 2))
+                self._wander_until = s.t + float(self.rng.uniform(*self.ecfg.wander_hold_s))
+            yaw_cls = self._wander_class
+            self._prev_err = None
+        else:
+            de = 0.0 if self._prev_err is None else _wrap(err - self._prev_err) / dt
+            self._integral = float(np.clip(self._integral + err * dt, -1.0, 1.0))
+            self._prev_err = err
+            rate = (
+                self.ecfg.yaw_kp * err + self.ecfg.yaw_kd * de + self.ecfg.yaw_ki * self._integral
+            )
+            yaw_cls = int(np.clip(round(rate / math.radians(rc.yaw_rate_per_class_deg)), -3, 3))
+        # terrain following: clear the highest terrain ahead by the altitude set point
+        w = self.world
+        ahead = np.linspace(0.3, 4.0, 10)
+        lat = np.array([-0.4, 0.0, 0.4])
+        cy, sy = math.cos(s.yaw), math.sin(s.yaw)
+        ax = s.position[0] + ahead[:, None] * cy - lat[None, :] * sy
+        ay = s.position[1] + ahead[:, None] * sy + lat[None, :] * cy
+        hz = w.height(ax, ay)
+        need = hz.max(axis=1) + self.ecfg.altitude_m - s.position[2]  # climb needed at each range
+        angle = np.arctan2(need, np.maximum(ahead, self.ecfg.pitch_lookahead_m))
+        want = float(angle.max())
+        max_pitch = 3 * math.radians(rc.pitch_per_class_deg)
+        floor = -(s.position[2] + rc.min_depth_m + 1.0)  # stay 1 m below the depth limit
+        if floor < 0:
+            want = min(want, math.atan2(-floor, self.ecfg.pitch_lookahead_m))
+        want = float(np.clip(want, -max_pitch, max_pitch))
+        pitch_cls = int(np.clip(round(want / math.radians(rc.pitch_per_class_deg)), -3, 3))
+        # an obstacle too steep to climb in time: turn to the lower side as well
+        steep = np.arctan2(need[:5], ahead[:5]) > max_pitch * 0.9
+        if steep.any():
+            side = []
+            for sgn in (1.0, -1.0):  # left, right
+                a = s.yaw + sgn * 0.6
+                side.append(
+                    float(
+                        w.height(
+                            s.position[0] + ahead[:6] * math.cos(a),
+                            s.position[1] + ahead[:6] * math.sin(a),
+                        ).max()
+                    )
+                )
+            yaw_cls = 3 if side[0] <= side[1] else -3
+            pitch_cls = 3
+        return yaw_cls, pitch_cls
