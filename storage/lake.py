@@ -146,7 +146,9 @@ class PartitionWriter:
         self.closed = True
         if self._n_files == 0:
             # Everything fit in the buffer: sort it in memory and write one file.
-            self._buf = [_sort(self.spec, pa.concat_tables(self._buf or [self.spec.schema.empty_table()]))]
+            self._buf = [
+                _sort(self.spec, pa.concat_tables(self._buf or [self.spec.schema.empty_table()]))
+            ]
             self._flush()
             return
         self._flush()
@@ -481,4 +483,3 @@ class Lake:
             return pl.from_arrow(con.sql(sql).to_arrow_table())  # type: ignore[return-value]
         finally:
             con.close()
-

@@ -61,7 +61,9 @@ def test_failed_transaction_leaves_lake_as_it_was(tmp_path: Path) -> None:
     before = lake.content_hash("imu")
     with pytest.raises(RuntimeError), lake.transaction() as tx:
         tx.write("imu", "a", _imu("a", [7, 8, 9]))
-        tx.write("depth", "a", {"log_id": ["a"], "t_ns": [1], "pressure_pa": [1e5], "depth_m": [0.0]})
+        tx.write(
+            "depth", "a", {"log_id": ["a"], "t_ns": [1], "pressure_pa": [1e5], "depth_m": [0.0]}
+        )
         raise RuntimeError("power cut")
     assert lake.content_hash("imu") == before
     assert lake.keys("depth") == []
@@ -69,7 +71,9 @@ def test_failed_transaction_leaves_lake_as_it_was(tmp_path: Path) -> None:
     assert not staging.exists() or os.listdir(staging) == []
 
 
-def test_streaming_writer_resorts_out_of_order_batches(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_streaming_writer_resorts_out_of_order_batches(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import storage.lake as lake_mod
 
     monkeypatch.setattr(lake_mod, "_ROW_GROUP_BYTES", 1)  # one file per batch

@@ -55,9 +55,9 @@ def relabel(
             tau=tau,
             seed=seed,
             k=k,
-            goal_format=goal_format,  # type: ignore[arg-type]
+            goal_format=goal_format,
             labels=labels,
-            split_by=split_by,  # type: ignore[arg-type]
+            split_by=split_by,
             val_fraction=val_fraction,
             negative_fraction=negative_fraction,
             join=JoinConfig(max_gap_ns=int(round(max_gap_s * 1e9)), max_sigma_xy_m=max_sigma_m),
