@@ -17,7 +17,8 @@ Public API
 - ``GoalSequence(waypoints, reach_m)``: the active goal in the body frame.
 - ``Expert(world, config, rng).act(state) -> (yaw_class, pitch_class)``: the privileged expert.
 - ``PinholeCamera``, ``R_BC``, ``intrinsics(config)``; ``render(world, cam, position, R_wb)``;
-  ``cast_rays`` / ``cast_rays_steep``: ray casting on the heightfield.
+  ``cast_rays`` / ``cast_rays_fan`` (a camera's rays, front camera) / ``cast_rays_steep``
+  (downward rays) / ``cast_rays_reference`` (slow, fine-step; for tests): heightfield ray casting.
 - ``SensorSuite`` (IMU, pressure, sonar, magnetometer models), ``OnboardOdometry``.
 - ``RobotState``, ``rotation(yaw, pitch)``, ``quaternion_wxyz(yaw, pitch)``, ``Current``.
 - Config: ``SimConfig``, ``CameraConfig``, ``RobotConfig``, ``NoiseConfig``, ``WorldParams``,
@@ -42,7 +43,7 @@ from pipelines.sim.errors import PolicyOutputError, SimError, UnknownPresetError
 from pipelines.sim.expert import Expert, ExpertConfig
 from pipelines.sim.logwriter import RunSummary, simulate_log, swim
 from pipelines.sim.preview import write_preview
-from pipelines.sim.raycast import cast_rays, cast_rays_steep
+from pipelines.sim.raycast import cast_rays, cast_rays_fan, cast_rays_reference, cast_rays_steep
 from pipelines.sim.render import render
 from pipelines.sim.robot import Current, RobotState, quaternion_wxyz, rotation
 from pipelines.sim.sensors import OnboardOdometry, SensorSuite
@@ -75,6 +76,8 @@ __all__ = [
     "WorldMetadataError",
     "WorldParams",
     "cast_rays",
+    "cast_rays_fan",
+    "cast_rays_reference",
     "cast_rays_steep",
     "intrinsics",
     "preset_params",

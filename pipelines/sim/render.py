@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from pipelines.sim.camera import PinholeCamera
-from pipelines.sim.raycast import cast_rays, cast_rays_steep
+from pipelines.sim.raycast import cast_rays_fan, cast_rays_steep
 from pipelines.sim.world import ATTR_CORAL, ATTR_HUE, ATTR_ROCK, ATTR_SHADE, World
 
 __all__ = ["Render", "encode_jpeg", "render"]
@@ -82,29 +82,59 @@ def shade_points(
     world: World, p: np.ndarray, footprint: np.ndarray, a: np.ndarray | None = None
 ) -> np.ndarray:
     """Object colour (BGR in [0, 1], before water) of world points ``p`` (N, 3) seen with a
-    pixel footprint (m); ``a`` the points' attributes if already looked up."""
-    x, y = p[:, 0], p[:, 1]
+    pixel footprint (m); ``a`` the points' attributes if already looked up. Each material's
+    texture is evaluated only where that material has weight."""
+    x = p[:, 0].astype(np.float32)  # the noise works in float32 anyway
+    y = p[:, 1].astype(np.float32)
     if a is None:
         a = world.attributes(x, y)
-    coral = a[:, ATTR_CORAL : ATTR_CORAL + 1]
-    rock = a[:, ATTR_ROCK : ATTR_ROCK + 1]
+    coral = a[:, ATTR_CORAL]
+    rock = a[:, ATTR_ROCK]
     sand_w = np.clip(1.0 - coral - rock, 0.0, 1.0)
-    # coral: palette by hue, multi-colour blotches and polyps down to 6 mm
-    hue = np.clip(a[:, ATTR_HUE] * 1.6 - 0.3, 0.0, 0.999) * (len(_PALETTE) - 1)
-    hi = hue.astype(np.int32)
-    hf = (hue - hi)[:, None]
-    base = _PALETTE[hi] * (1 - hf) + _PALETTE[hi + 1] * hf
-    detail = _octaves(world, x, y, footprint, (0.11, 0.05, 0.025, 0.012, 0.006), k=20)
-    blotch = world.noise.octave(x, y, 0.3, 31)[:, None]
-    alt = _PALETTE[(hi + 2) % len(_PALETTE)]
-    coral_c = (base * (1 - blotch) + alt * blotch) * (1.0 + 2.2 * detail[:, None])
-    rock_d = _octaves(world, x, y, footprint, (0.2, 0.07, 0.03), k=40)
-    rock_c = _ROCK * (1.0 + 1.2 * rock_d[:, None])
-    sand_d = _octaves(world, x, y, footprint, (0.6, 0.25), k=50)
-    sand_c = _SAND * (1.0 + 0.06 * sand_d[:, None])
-    col = coral * coral_c + rock * rock_c + sand_w * sand_c
-    out: np.ndarray = col * a[:, ATTR_SHADE : ATTR_SHADE + 1]
+    col = np.zeros((x.size, 3), dtype=np.float32)
+    nz = world.noise
+    i = _where(coral > 0)
+    if i is not None:  # coral: palette by hue, multi-colour blotches and polyps down to 6 mm
+        xi, yi = _sub(x, i), _sub(y, i)
+        hue = np.clip(_sub(a[:, ATTR_HUE], i) * 1.6 - 0.3, 0.0, 0.999) * (len(_PALETTE) - 1)
+        hi = hue.astype(np.int32)
+        hf = (hue - hi)[:, None]
+        base = _PALETTE[hi] * (1 - hf) + _PALETTE[hi + 1] * hf
+        detail = _octaves(world, xi, yi, _sub(footprint, i), (0.11, 0.05, 0.025, 0.012, 0.006), 20)
+        blotch = nz.octave(xi, yi, 0.3, 31)[:, None]
+        alt = _PALETTE[(hi + 2) % len(_PALETTE)]
+        coral_c = (base * (1 - blotch) + alt * blotch) * (1.0 + 2.2 * detail[:, None])
+        _add(col, i, _sub(coral, i)[:, None] * coral_c)
+    i = _where(rock > 0)
+    if i is not None:
+        rock_d = _octaves(world, _sub(x, i), _sub(y, i), _sub(footprint, i), (0.2, 0.07, 0.03), 40)
+        _add(col, i, _sub(rock, i)[:, None] * (_ROCK * (1.0 + 1.2 * rock_d[:, None])))
+    i = _where(sand_w > 0)
+    if i is not None:
+        sand_d = _octaves(world, _sub(x, i), _sub(y, i), _sub(footprint, i), (0.6, 0.25), 50)
+        _add(col, i, _sub(sand_w, i)[:, None] * (_SAND * (1.0 + 0.06 * sand_d[:, None])))
+    col *= a[:, ATTR_SHADE : ATTR_SHADE + 1]
+    return col
+
+
+def _where(mask: np.ndarray) -> np.ndarray | slice | None:
+    """Indices where ``mask`` holds: ``None`` for none, a full slice for all."""
+    i = np.flatnonzero(mask)
+    if i.size == 0:
+        return None
+    return slice(None) if i.size == mask.size else i
+
+
+def _sub(v: np.ndarray, i: np.ndarray | slice) -> np.ndarray:
+    out: np.ndarray = v[i]
     return out
+
+
+def _add(col: np.ndarray, i: np.ndarray | slice, c: np.ndarray) -> None:
+    if isinstance(i, slice):
+        col += c
+    else:
+        col[i] += c
 
 
 def render(
@@ -124,7 +154,10 @@ def render(
     o = np.asarray(position, dtype=np.float64)
     vis = world.params.visibility_m
     t_max = min(cfg.max_range_m, 3.0 * vis)
-    t = (cast_rays_steep if cam.name == "down" else cast_rays)(world, o, dirs, t_max)
+    if cam.name == "down":
+        t = cast_rays_steep(world, o, dirs, t_max)
+    else:
+        t = cast_rays_fan(world, o, dirs, t_max, pixel_angle=cam.pixel_angle())
     hit = np.isfinite(t)
     water = np.asarray(world.params.water_bgr, dtype=np.float32)
     # open water: brighter looking up, darker looking down

@@ -1,0 +1,82 @@
+"""Policies behind the shared protocol (``pipelines.policy.Policy``): the greedy ``direct``
+baseline, and loaders for trained ``bc`` and ``gc`` runs.
+
+Goals are planar ``(gx, gy)`` metres in the body frame (x forward, y left); the bearing is
+anticlockwise from forward, so a goal on the left gives a positive (left) yaw class.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipelines.closedloop.config import DirectConfig
+from pipelines.closedloop.errors import PolicyError
+from pipelines.policy import Policy, one_hot
+
+__all__ = ["DirectPolicy", "GoalFreePolicy", "direct_yaw_class", "load_trained_policy"]
+
+
+def direct_yaw_class(goal: np.ndarray | None, gain_per_rad: float) -> int:
+    """``clip(round(gain * bearing), -3, 3)`` with bearing = atan2(gy, gx) rad; 0 without goal."""
+    if goal is None:
+        return 0
+    gx, gy = float(goal[0]), float(goal[1])
+    if gx == 0.0 and gy == 0.0:
+        return 0
+    c = round(gain_per_rad * math.atan2(gy, gx))
+    return int(max(-3, min(3, c)))
+
+
+class DirectPolicy:
+    """The paper's direct baseline: turn toward the goal in proportion to its bearing, pitch 0,
+    no vision (the image is ignored)."""
+
+    def __init__(self, config: DirectConfig | None = None) -> None:
+        self.config = config or DirectConfig()
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        return one_hot(direct_yaw_class(goal, self.config.gain_per_rad)), one_hot(0)
+
+
+class GoalFreePolicy:
+    """Drops the goal before calling the wrapped policy (a ``bc`` policy ignores goals)."""
+
+    def __init__(self, policy: Policy) -> None:
+        self.policy = policy
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        return self.policy.predict(image, None)
+
+    def reset(self) -> None:
+        reset = getattr(self.policy, "reset", None)
+        if callable(reset):
+            reset()
+
+
+def load_trained_policy(run_dir: str | Path, **options: Any) -> Policy:
+    """A trained policy from a run directory, through the train stage's ``load_policy``.
+
+    Imported lazily: closed-loop evaluation meets training only through its run directory.
+    """
+    path = Path(run_dir)
+    if not path.exists():
+        raise PolicyError(f"run directory {str(path)!r} does not exist")
+    try:
+        mod = importlib.import_module("pipelines.train")
+        load = getattr(mod, "load_policy", None)
+        if load is None:
+            load = importlib.import_module("pipelines.train.policy").load_policy
+    except (ImportError, AttributeError) as e:
+        raise PolicyError(f"pipelines.train provides no load_policy ({e})") from None
+    try:
+        policy = load(path, **options)
+    except Exception as e:  # translate the foreign error at the boundary
+        raise PolicyError(f"{path}: cannot load policy: {e}") from e
+    if not isinstance(policy, Policy):
+        raise PolicyError(f"{path}: load_policy returned {type(policy).__name__}, not a Policy")
+    return policy

@@ -1,0 +1,92 @@
+"""The Reef environment: gymnasium API, waypoints, endings, coral visible, determinism."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from pipelines.closedloop import REEF_ID
+from pipelines.closedloop.config import EpisodeConfig
+from pipelines.closedloop.episode import run_episode
+from pipelines.closedloop.missions import Mission
+from pipelines.closedloop.policies import DirectPolicy, direct_yaw_class
+from pipelines.closedloop.reef import ReefEnv
+from tests.closedloop.conftest import SMALL, WORLD
+
+
+def test_registered_env_passes_gymnasium_checks() -> None:
+    env = gym.make(
+        REEF_ID, preset=WORLD["preset"], world_seed=WORLD["seed"],
+        world_overrides=WORLD["overrides"], sim_config=SMALL,
+        goal=(60.0, 60.0), start=(50.0, 50.0, 0.0),
+    )  # fmt: skip
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    assert obs["image"].shape == (36, 48, 3) and obs["image"].dtype == np.uint8
+    assert env.action_space == gym.spaces.MultiDiscrete([7, 7])
+    # the goal is in the body frame: heading east from (50, 50), (60, 60) is ahead-left
+    np.testing.assert_allclose(obs["goal"], [10.0, 10.0], atol=1e-5)
+    assert 0.0 <= info["coral_visible"] <= 1.0
+
+
+def test_direct_reaches_every_waypoint_in_order(reef: ReefEnv) -> None:
+    wps = np.array([[48.0, 41.0], [51.0, 44.0], [52.0, 48.0]])
+    m = Mission("m", "waypoints", (44.0, 40.0), 0.0, wps)
+    r = run_episode(reef, DirectPolicy(), m, seed=0)
+    assert r.end_reason == "reached" and r.waypoints_reached == 3 and r.reached
+    wp = np.array(r.trace["wp"])
+    assert (np.diff(wp) >= 0).all() and wp[-1] == 3
+    xy = np.column_stack([r.trace["x"], r.trace["y"]])
+    for k, w in enumerate(wps):  # waypoint k counted when the robot came within reach of it
+        first = int(np.argmax(wp > k))
+        assert np.hypot(*(xy[first] - w)) <= reef.config.reach_m + 1e-9
+    assert r.path_m == pytest.approx(0.41 * r.time_s, rel=0.02)  # constant thrust, level
+    assert r.coral_visible == pytest.approx(np.nansum(r.trace["coral"][1:]))
+    assert 0 < r.coral_visible < len(r.trace["coral"])  # fractions in [0, 1] per step
+
+
+def test_collision_ends_the_episode(world: object) -> None:
+    env = ReefEnv(world=world, sim_config=SMALL, config=EpisodeConfig(start_altitude_m=0.3))
+    heads = env.backend.world.heads
+    i = int(np.argmax(heads.height))
+    hx, hy = heads.xy[i]
+    # start low, 6 m west of the tallest coral head, heading straight at it, goal beyond it
+    start_z = float(env.backend.world.height(np.array([hx - 6.0]), np.array([hy]))[0]) + 0.4
+    m = Mission("c", "pair", (hx - 6.0, hy), 0.0, np.array([[hx + 8.0, hy]]), start_z=start_z)
+    r = run_episode(env, DirectPolicy(), m, seed=0)
+    assert r.end_reason == "collision" and r.collisions == 1 and not r.reached
+
+
+def test_time_limit_and_leaving_the_world(world: object) -> None:
+    cfg = EpisodeConfig(time_slack=1.0, time_margin_s=3.0, coral_stride=12)
+    reef = ReefEnv(world=world, sim_config=SMALL, config=cfg, render_images=False)
+
+    class Circle:
+        def predict(
+            self, image: np.ndarray, goal: np.ndarray | None
+        ) -> tuple[np.ndarray, np.ndarray]:
+            p = np.zeros(7)
+            p[6] = 1.0
+            q = np.zeros(7)
+            q[3] = 1.0
+            return p, q
+
+    far = Mission("t", "pair", (60.0, 60.0), 0.0, np.array([[64.0, 60.0]]))
+    r = run_episode(reef, Circle(), far, seed=0)
+    assert r.end_reason == "time_limit"
+    assert r.time_s == pytest.approx(1.0 * 4.0 / 0.41 + 3.0, abs=1 / 6 + 1e-6)
+    out = Mission("o", "pair", (2.5, 60.0), np.pi, np.array([[-30.0, 60.0]]))
+    assert run_episode(reef, DirectPolicy(), out, seed=0).end_reason == "left_world"
+
+
+def test_direct_yaw_is_proportional_and_saturates() -> None:
+    g = 3.0 / np.deg2rad(45.0)
+    assert direct_yaw_class(np.array([5.0, 0.0]), g) == 0
+    assert direct_yaw_class(np.array([5.0, 5.0]), g) == 3  # 45 deg left: full left
+    assert direct_yaw_class(np.array([5.0, -5.0]), g) == -3
+    assert direct_yaw_class(np.array([10.0, 10.0 * np.tan(np.deg2rad(15))]), g) == 1
+    assert direct_yaw_class(None, g) == 0
+    yaw, pitch = DirectPolicy().predict(np.zeros((4, 4, 3), np.uint8), np.array([0.0, 3.0]))
+    assert yaw.argmax() - 3 == 3 and pitch.argmax() - 3 == 0
