@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 TORCH ?= torch==2.13.0
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-fast lint bench clean
+.PHONY: setup chromium demo test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,10 +18,17 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP)
 
+# The report test renders the HTML report in headless Chromium (Debian's package). Installed
+# once, where it is missing and we may (root with apt-get); elsewhere that one test is skipped.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } || \
+	  echo "chromium not installed: the report's browser test will be skipped"
+
 demo: setup
 	$(BIN)/nav2goal demo
 
-test: setup
+test: setup chromium
 	$(BIN)/python -m pytest -n 2 -m "slow or not slow" --timeout 600
 
 test-fast: setup
