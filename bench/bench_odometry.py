@@ -1,78 +1,139 @@
-"""Odometry benchmark on SYNTHETIC data of a 10-minute log's size (the simulator's logs were
-not available when written): VO frames/s on rendered 160x120 down frames, and graph build /
-solve / marginals wall time per solver for 600 s at 5 keyframes/s. `--isam2` adds full iSAM2.
+"""Odometry benchmark on a REAL 10-minute simulator log (surge preset): VO frames/s on the log's
+160x120 down frames (JPEG decode included), graph build and solve wall time per solver.
+
+    .venv/bin/python bench/bench_odometry.py [--lake DIR] [--vo-frames N] [--isam2]
+
+The lake must hold one ingested log (``nav2goal simulate-logs --minutes 10 --world surge`` then
+``nav2goal ingest``). Without ``--lake`` it reuses $NAV2GOAL_BENCH_LAKE or /tmp/o2/lake10, else
+simulates and ingests one once into /tmp/nav2goal_bench (several CPU minutes). VO is timed on the
+first ``--vo-frames`` down frames (default 4500, 5 minutes of log) to keep the default run short;
+the graph is built from the log's stored VO (computed once if absent). Full iSAM2 re-solves the
+whole graph incrementally and is slow on long logs: ``--isam2`` adds it.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-import cv2  # noqa: E402
+from dataclasses import replace  # noqa: E402
+
 import numpy as np  # noqa: E402
+import polars as pl  # noqa: E402
+from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 
-from pipelines.odometry.config import GraphConfig  # noqa: E402
-from pipelines.odometry.geometry import triad  # noqa: E402
-from pipelines.odometry.graph import GraphInputs  # noqa: E402
+from pipelines.odometry.config import OdometryConfig  # noqa: E402
+from pipelines.odometry.geometry import R_BC_DOWN  # noqa: E402
+from pipelines.odometry.prepare import gyro_rotation, interp_rows  # noqa: E402
+from pipelines.odometry.run import (  # noqa: E402
+    _camera_k,
+    _ns_to_s,
+    gyro_bias_presolve,
+    prepare_log,
+    run_odometry,
+)
 from pipelines.odometry.solvers import solve  # noqa: E402
-from pipelines.odometry.synthetic import B_WORLD, Terrain, render_down, simulate_swim  # noqa: E402
 from pipelines.odometry.vo import VisualOdometry, decode_gray  # noqa: E402
+from storage import Lake  # noqa: E402
 
 
-def bench_vo(n_frames: int = 225) -> float:
-    s = simulate_swim(n_frames / 15 + 1, seed=1, current_amp=0.0)
-    ter = Terrain(seed=1, size_m=30, res_m=0.015)
-    arr = ter.arrays()
-    k = np.array([[120.0, 0, 80], [0, 120.0, 60], [0, 0, 1]])
-    jpgs = []
-    for i in range(0, n_frames * 100 // 15, 100 // 15)[:n_frames]:
-        p = s.p[i] - np.r_[s.p[0, :2], 0.0]
-        img = render_down(arr, ter, p, s.r_wb[i], k, seafloor_z=s.p[0, 2] - 1.8)
-        jpgs.append((int(s.t[i] * 1e9), i, cv2.imencode(".jpg", img)[1].tobytes()))
-    vo = VisualOdometry(k)
-    t0 = time.perf_counter()
-    for t, i, b in jpgs:
-        vo.push(t, i, decode_gray(b))
-    return len(jpgs) / (time.perf_counter() - t0)
+def _find_lake(arg: str | None) -> Path:
+    for cand in (arg, os.environ.get("NAV2GOAL_BENCH_LAKE"), "/tmp/o2/lake10"):
+        if cand and Lake(cand).keys("imu"):
+            return Path(cand)
+    root = Path("/tmp/nav2goal_bench")
+    if not Lake(root / "lake").keys("imu"):
+        print("no 10-minute log found: simulating one (surge, seed 1) into /tmp/nav2goal_bench")
+        exe = Path(sys.executable).with_name("nav2goal")
+        subprocess.run([str(exe), "simulate-logs", "--out", str(root / "logs"), "--seed", "1",
+                        "--minutes", "10", "--world", "surge"], check=True)  # fmt: skip
+        logs = sorted(str(p) for p in (root / "logs").glob("*.mcap"))
+        subprocess.run([str(exe), "ingest", *logs, "--lake", str(root / "lake")], check=True)
+    return root / "lake"
 
 
-def graph_inputs(seconds: float) -> GraphInputs:
-    s = simulate_swim(seconds, seed=3)
-    idx = np.arange(0, len(s.t), 20)
-    n = len(idx)
-    vo_r, vo_t = np.zeros((n, 3, 3)), np.zeros((n, 3))
-    for k in range(1, n):
-        a, b = idx[k - 1], idx[k]
-        vo_r[k], vo_t[k] = s.r_wb[a].T @ s.r_wb[b], s.r_wb[a].T @ (s.p[b] - s.p[a])
-    ok = (s.t[idx] % 60) < 45
-    mag = s.mag[idx] - s.hard_iron
-    r0 = triad(s.accel[idx], mag, B_WORLD)
-    p0 = np.zeros((n, 3))
-    p0[:, 2] = -s.depth[idx]
-    return GraphInputs(s.t[idx], s.t, s.gyro, s.accel, s.depth[idx], mag, s.accel[idx], ok,
-                       vo_r, vo_t, r0, p0, r0 @ np.array([0.41, 0, 0]))  # fmt: skip
+def interp_rot(tq: np.ndarray, t: np.ndarray, r: np.ndarray) -> np.ndarray:
+    return np.asarray(Slerp(t, Rotation.from_matrix(r))(np.clip(tq, t[0], t[-1])).as_matrix())
+
+
+def bench_vo(lake: Lake, log_id: str, n_frames: int) -> tuple[float, int, float]:
+    """(frames/s, frames, tracked fraction) of gyro-aided VO over the first n down frames."""
+    imu = lake.read("imu", log_id)
+    t0 = int(imu["t_ns"][0])
+    imu_t = _ns_to_s(imu["t_ns"].to_numpy(), t0)
+    gyro = imu.select("gx", "gy", "gz").to_numpy()
+    frames = (
+        lake.scan("frames", log_id)
+        .filter(pl.col("camera") == "down")
+        .select("t_ns", "frame_idx", "image")
+        .head(n_frames)
+        .collect()
+    )
+
+    def prior(a: int, b: int):  # type: ignore[no-untyped-def]
+        rb = gyro_rotation(imu_t, gyro, (a - t0) * 1e-9, (b - t0) * 1e-9)
+        return R_BC_DOWN.T @ rb @ R_BC_DOWN
+
+    vo = VisualOdometry(_camera_k(lake, log_id), OdometryConfig().vo, rotation_prior=prior)
+    rows = list(zip(frames["t_ns"], frames["frame_idx"], frames["image"], strict=True))
+    t1 = time.perf_counter()
+    for t, i, b in rows:
+        vo.push(int(t), int(i), decode_gray(b))
+    wall = time.perf_counter() - t1
+    return len(rows) / wall, len(rows), float(vo.result().tracked.mean())
 
 
 def main() -> None:
-    fps = bench_vo()
-    print(f"VO (calcOpticalFlowPyrLK + essential matrix), 160x120: {fps:.0f} frames/s "
-          f"(target >= 50: {fps / 50:.1f}x)")  # fmt: skip
-    inp = graph_inputs(600.0)
-    solvers = ["batch", "fixed-lag"] + (["isam2"] if "--isam2" in sys.argv else [])
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--lake")
+    ap.add_argument("--vo-frames", type=int, default=4500)
+    ap.add_argument("--isam2", action="store_true")
+    a = ap.parse_args()
+    root = _find_lake(a.lake)
+    lake = Lake(root)
+    log_id = sorted(lake.keys("imu"))[0]
+    minutes = (lake.read("imu", log_id)["t_ns"][-1] - lake.read("imu", log_id)["t_ns"][0]) / 6e10
+    print(f"lake {root}, log {log_id}: {minutes:.1f} min")
+    fps, n, tr = bench_vo(lake, log_id, a.vo_frames)
+    print(f"VO (KLT + essential matrix, gyro rotation), 160x120 JPEG, {n} frames: {fps:.0f} "
+          f"frames/s, tracked {tr:.0%} of keyframes (target >= 50: {fps / 50:.1f}x)")  # fmt: skip
+    if not lake.has("vo", log_id):
+        print("no stored vo table: running the stage once to compute it")
+        run_odometry(root, log_id=log_id)
+    t1 = time.perf_counter()
+    prep = prepare_log(lake, log_id, OdometryConfig())
+    print(f"read sensors + stored VO + graph inputs: {time.perf_counter() - t1:.1f} s, "
+          f"{prep.inputs.n} keyframes, VO links {int(prep.inputs.vo_ok.sum())}")  # fmt: skip
+    inp = prep.inputs
+    grid = np.arange(0.0, inp.imu_t[-1], OdometryConfig().vo.presolve_step_s)
+    pre = replace(
+        inp, t=grid, depth=np.interp(grid, inp.t, inp.depth),
+        mag=interp_rows(grid, inp.t, inp.mag, 5.0), accel_kf=interp_rows(grid, inp.imu_t, inp.accel),
+        vo_ok=np.zeros(len(grid), bool), vo_r=np.broadcast_to(np.eye(3), (len(grid), 3, 3)),
+        vo_t=np.zeros((len(grid), 3)), init_r=interp_rot(grid, inp.t, inp.init_r),
+        init_p=interp_rows(grid, inp.t, inp.init_p, 5.0), init_v=interp_rows(grid, inp.t, inp.init_v, 5.0),
+    )  # fmt: skip
+    t3 = time.perf_counter()
+    gyro_bias_presolve(pre, OdometryConfig())
+    print(f"gyro-bias presolve (VO-free batch, {len(grid)} states at 1 s): "
+          f"{time.perf_counter() - t3:.1f} s")  # fmt: skip
+    solvers = ["batch", "fixed-lag"] + (["isam2"] if a.isam2 else [])
     base = None
     for name in solvers:
-        t0 = time.perf_counter()
-        sol = solve(inp, GraphConfig(), name)  # type: ignore[arg-type]
-        wall = time.perf_counter() - t0
-        base = base or wall
-        print(f"{name:9s} {inp.n} keyframes: build {sol.build_s:.2f} s, solve {sol.solve_s:.2f} s,"
-              f" marginals {sol.marginals_s:.2f} s, total {wall:.2f} s ({wall / base:.1f}x batch;"
-              f" batch target <= 60 s)")  # fmt: skip
+        t2 = time.perf_counter()
+        sol = solve(prep.inputs, OdometryConfig().graph, name)  # type: ignore[arg-type]
+        wall = time.perf_counter() - t2
+        base = base or sol.solve_s
+        print(f"{name:9s} build {sol.build_s:.2f} s, solve {sol.solve_s:.2f} s "
+              f"({sol.solve_s / base:.1f}x batch), marginals {sol.marginals_s:.2f} s, total "
+              f"{wall:.2f} s; batch solve target <= 60 s: {60 / base:.0f}x margin")  # fmt: skip
 
 
 if __name__ == "__main__":

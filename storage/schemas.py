@@ -187,7 +187,7 @@ _SPECS = [
             ("segment_id", _i32),
             ("frame_idx", _i64),
         ),
-        doc="visual-odometry keyframe; body motion (FLU of the previous keyframe) since it, odometry units; scale_est: smoothed sonar scale, odometry units per metre (metres = units / scale_est); scale_raw: one estimate; segment_id: VO segment sharing one scale",
+        doc="visual-odometry keyframe; body motion (FLU of the previous keyframe) since it, odometry units (each tracked pair has its own unit: its baseline); scale_est: that pair's sonar scale, odometry units per metre (metres = units / scale_est); scale_raw: the sonar estimate before any fallback; segment_id: run of consecutive tracked keyframes (-1 untracked)",
     ),
     TableSpec(
         "poses",

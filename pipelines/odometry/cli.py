@@ -29,7 +29,7 @@ def register(app: typer.Typer) -> None:
         from pipelines.odometry.run import run_odometry
 
         try:
-            cfg = OdometryConfig(solver=solver, vo=VOConfig(force=force_vo))  # type: ignore[arg-type]
+            cfg = OdometryConfig(solver=solver, vo=VOConfig(force=force_vo))
             summary = run_odometry(lake, log_id=log, config=cfg)
         except (OdometryError, ValidationError) as e:
             console.print(f"[red]error:[/red] {str(e).splitlines()[0]}")
@@ -43,3 +43,40 @@ def register(app: typer.Typer) -> None:
             )
             for w in r.warnings:
                 console.print(f"[yellow]warning:[/yellow] {w}")
+
+    @app.command("odometry-eval")
+    def odometry_eval(
+        lake: Annotated[Path, typer.Option(help="lake root folder")] = Path("lake"),
+        out: Annotated[Path, typer.Option(help="folder for the trajectory plots")] = Path(
+            "odometry_eval"
+        ),
+        log: Annotated[str | None, typer.Option(help="one log id (default: every log)")] = None,
+    ) -> None:
+        """Compare poses, onboard_odom, VO-only and dead reckoning with ground_truth (evo)."""
+        from rich.table import Table
+
+        from pipelines.odometry.errors import OdometryError
+        from pipelines.odometry.run import run_odometry_eval
+
+        try:
+            summary = run_odometry_eval(lake, out, log_id=log)
+        except OdometryError as e:
+            console.print(f"[red]error:[/red] {str(e).splitlines()[0]}")
+            raise typer.Exit(1) from None
+        for ev in summary.logs:
+            t = Table(
+                "trajectory", "n", "APE RMSE m", "% of dist", "APE max m", "RPE/10 m RMSE",
+                "depth RMSE cm", title=f"{ev.log_id} vs ground truth; alignment: {ev.alignment}",
+            )  # fmt: skip
+            for m in ev.metrics:
+                t.add_row(
+                    m.name, str(m.n), f"{m.ape_rmse_m:.3f}", f"{m.ape_pct_distance:.2f}",
+                    f"{m.ape_max_m:.2f}", f"{m.rpe_rmse_m:.3f}", f"{100 * m.depth_rmse_m:.1f}",
+                )  # fmt: skip
+            console.print(t)
+            console.print(
+                f"distance {ev.metrics[0].distance_m:.1f} m; plot {ev.plot}; "
+                f"table in lake meta odometry_eval/{ev.log_id}"
+            )
+        for s in summary.skipped:
+            console.print(f"[yellow]skipped:[/yellow] {s}")

@@ -30,28 +30,41 @@ class VOConfig(_Frozen):
     min_inliers: int = Field(30, ge=8)
     min_inlier_ratio: float = Field(0.5, ge=0, le=1)
     ransac_threshold_px: float = Field(1.0, gt=0)
-    #: VO rotation vs the gyro's between keyframes, beyond which the gyro rotation is used
+    #: with a gyro prior, the pose cheirality picks (gyro rotation or its twin) may differ from
+    #: the gyro by at most this, else the pair is untracked
     max_rotation_disagreement_deg: float = Field(2.0, gt=0)
+    #: correct the gyro for its bias (from a VO-free batch solve) before using it as the VO's
+    #: rotation prior (run.py gyro_bias_presolve)
+    gyro_bias_presolve: bool = True
+    presolve_step_s: float = Field(1.0, gt=0)
     #: recompute VO even where the lake already holds a `vo` partition for the log
     force: bool = False
 
 
 class ScaleConfig(_Frozen):
-    """Sonar scale s = mean |p| over the cone / r (odometry units per metre), smoothed over H."""
+    """Sonar scale s = statistic of |p| over the cone / r (units per metre), per keyframe."""
 
     half_angle_deg: float = Field(30.0, gt=0, lt=90)
-    horizon: int = Field(10, ge=1)
     min_cone_points: int = Field(5, ge=1)
     #: 'paper': mean |p| of cone points, as the paper; 'nearest': a low percentile of |p|,
-    #: matching a sonar that returns the nearest terrain in the cone (see docs/odometry.md).
+    #: matching a sonar that returns the nearest terrain in the cone (see scale.py).
     estimator: Literal["paper", "nearest"] = "nearest"
-    nearest_percentile: float = Field(10.0, ge=0, le=100)
+    nearest_percentile: float = Field(0.0, ge=0, le=100)
+    #: a keyframe takes the sonar range interpolated between readings at most this far away
+    max_sonar_gap_s: float = Field(0.15, gt=0)
 
 
 class GraphConfig(_Frozen):
     """Noise models of the factor graph (sigmas in SI units, 1-sigma)."""
 
     thrust_speed_mps: float = Field(0.41, ge=0)
+    #: estimate the water current (a random-walk state) under the speed prior (graph.py)
+    current_model: bool = False
+    water_speed_sigma_mps: float = Field(0.05, gt=0)
+    current_rw_mps: float = Field(0.1, gt=0, description="m/s per sqrt(s), horizontal")
+    current_rw_vertical_mps: float = Field(0.01, gt=0, description="m/s per sqrt(s)")
+    current_prior_sigma_mps: float = Field(0.5, gt=0)
+    current_prior_vertical_mps: float = Field(0.05, gt=0)
     speed_sigma_mps: float = Field(0.35, gt=0)
     #: the current is smooth, so the speed prior's error is correlated over about this long;
     #: each keyframe's prior sigma is inflated by sqrt(correlation / keyframe interval) so that
@@ -62,14 +75,21 @@ class GraphConfig(_Frozen):
     #: optional attitude factor from the accelerometer's direction; off by default: the IMU
     #: factor already uses gravity, and motion accelerations bias the accelerometer bias
     gravity_sigma_rad: float | None = Field(None, gt=0)
-    vo_rot_sigma_rad: float = Field(0.02, gt=0)
-    vo_trans_sigma_m: float = Field(0.02, gt=0)
+    #: the VO rotation is the gyro's (vo.py), which the IMU factor already holds: keep it weak
+    vo_rot_sigma_rad: float = Field(0.05, gt=0)
+    #: VO translation sigma = vo_trans_sigma_m + vo_trans_frac * |t| (per-pair sonar scale and
+    #: direction errors, measured about 2 % and 1.2 deg at the median on simulator logs)
+    vo_trans_sigma_m: float = Field(0.005, gt=0)
+    vo_trans_frac: float = Field(0.04, ge=0)
     robust: Literal["huber", "cauchy"] = "huber"
     robust_k: float = Field(1.345, gt=0)
-    gyro_sigma: float = Field(2e-3, gt=0, description="rad/s/sqrt(Hz)")
-    accel_sigma: float = Field(2e-2, gt=0, description="m/s^2/sqrt(Hz)")
-    gyro_bias_rw: float = Field(1e-4, gt=0)
-    accel_bias_rw: float = Field(1e-3, gt=0)
+    #: IMU noise: about twice the simulator's sensor (nav2goal.robot.noise_json); a looser IMU
+    #: (2e-2 m/s^2/sqrt(Hz)) let the speed prior drag the outages: ATE 1.36 % vs 0.52 % of the
+    #: distance on a 10-minute surge log
+    gyro_sigma: float = Field(6e-4, gt=0, description="rad/s/sqrt(Hz)")
+    accel_sigma: float = Field(4e-3, gt=0, description="m/s^2/sqrt(Hz)")
+    gyro_bias_rw: float = Field(4e-5, gt=0, description="rad/s^2/sqrt(Hz)")
+    accel_bias_rw: float = Field(4e-4, gt=0, description="m/s^3/sqrt(Hz)")
     #: integration sigma; 1e-4 (variance 1e-8) makes long graphs indeterminant (measured.md)
     integration_sigma: float = Field(1e-2, gt=0)
     prior_pos_sigma_m: float = Field(1e-3, gt=0)

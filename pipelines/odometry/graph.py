@@ -6,8 +6,12 @@ Factors, all built-in (no Python CustomFactor):
 - depth: GPSFactor on the position with huge x/y sigmas (a prior on z = -depth);
 - magnetometer: AttitudeFactorPose3, world field direction vs measured body direction;
 - gravity (optional, off by default): AttitudeFactorPose3, world up vs specific force;
-- speed prior: a velocity prior R_k (thrust, 0, 0) with a loose isotropic sigma (the current
-  can be as large as the thrust), re-centred on the solved attitude in later passes;
+- speed prior: the robot swims at the thrust speed through the water, which moves with a
+  current: a state C(k) (world m/s) per keyframe, a random walk between keyframes, and
+  ``v_k - c_k = R_k (thrust, 0, 0)`` (BetweenFactorPoint3 of C(k), V(k)) with a tight sigma,
+  centred on the solved attitude in later passes. VO segments teach the graph the current;
+  outages carry it on (with growing uncertainty) rather than assuming still water.
+  ``current_model=False`` gives the older velocity prior with a loose isotropic sigma;
 - VO: BetweenFactorPose3 of metric body motion (VO translation / sonar scale), robust noise.
 """
 
@@ -17,12 +21,20 @@ from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, V, X
+from gtsam.symbol_shorthand import B, C, V, X
 from numpy.typing import NDArray
 
 from pipelines.odometry.config import GraphConfig
 
-__all__ = ["GraphInputs", "StateFactors", "build_factors", "preintegrate", "imu_params"]
+__all__ = [
+    "GraphInputs",
+    "StateFactors",
+    "build_factors",
+    "link_factors",
+    "state_measurement_factors",
+    "preintegrate",
+    "imu_params",
+]
 
 F64 = NDArray[np.float64]
 BoolA = NDArray[np.bool_]
@@ -65,6 +77,8 @@ class StateFactors:
     factors: gtsam.NonlinearFactorGraph
     values: gtsam.Values
     pim: gtsam.PreintegratedCombinedMeasurements | None
+    #: the non-unary part of ``factors`` (IMU, VO, current random walk)
+    links: gtsam.NonlinearFactorGraph = field(default_factory=gtsam.NonlinearFactorGraph)
 
 
 def imu_params(cfg: GraphConfig) -> gtsam.PreintegrationCombinedParams:
@@ -106,7 +120,8 @@ def _speed_mean(r: F64, cfg: GraphConfig) -> F64:
 
 def _vo_noise(cfg: GraphConfig, trans_m: float) -> gtsam.noiseModel.Base:
     sig = np.array(
-        [cfg.vo_rot_sigma_rad] * 3 + [cfg.vo_trans_sigma_m + 0.1 * trans_m] * 3, dtype=float
+        [cfg.vo_rot_sigma_rad] * 3 + [cfg.vo_trans_sigma_m + cfg.vo_trans_frac * trans_m] * 3,
+        dtype=float,
     )
     base = gtsam.noiseModel.Diagonal.Sigmas(sig)
     est = (
@@ -143,6 +158,17 @@ def state_measurement_factors(
                 gtsam.Unit3(inp.accel_kf[k]),
             )
         )
+    if cfg.current_model:
+        # ground velocity = water velocity along the nose + current: v_k - c_k = R_k (u, 0, 0)
+        g.add(
+            gtsam.BetweenFactorPoint3(
+                C(k),
+                V(k),
+                _speed_mean(r_speed, cfg),
+                gtsam.noiseModel.Isotropic.Sigma(3, cfg.water_speed_sigma_mps),
+            )
+        )
+        return g
     dt = float(np.median(np.diff(inp.t))) if inp.n > 1 else 1.0
     inflate = np.sqrt(max(cfg.speed_correlation_s / max(dt, 1e-6), 1.0))
     g.add(
@@ -152,6 +178,31 @@ def state_measurement_factors(
             gtsam.noiseModel.Isotropic.Sigma(3, cfg.speed_sigma_mps * inflate),
         )
     )
+    return g
+
+
+def link_factors(
+    k: int, inp: GraphInputs, cfg: GraphConfig, pim: gtsam.PreintegratedCombinedMeasurements,
+    use_vo: bool,
+) -> gtsam.NonlinearFactorGraph:  # fmt: skip
+    """Factors linking state k-1 to k: IMU, VO (where tracked), the current's random walk."""
+    g = gtsam.NonlinearFactorGraph()
+    g.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
+    if use_vo and inp.vo_ok[k]:
+        rel = gtsam.Pose3(gtsam.Rot3(inp.vo_r[k]), inp.vo_t[k])
+        g.add(
+            gtsam.BetweenFactorPose3(
+                X(k - 1), X(k), rel, _vo_noise(cfg, float(np.linalg.norm(inp.vo_t[k])))
+            )
+        )
+    if cfg.current_model:
+        dt = max(float(inp.t[k] - inp.t[k - 1]), 1e-6)
+        sig = np.array([cfg.current_rw_mps] * 2 + [cfg.current_rw_vertical_mps]) * np.sqrt(dt)
+        g.add(
+            gtsam.BetweenFactorPoint3(
+                C(k - 1), C(k), np.zeros(3), gtsam.noiseModel.Diagonal.Sigmas(sig)
+            )
+        )
     return g
 
 
@@ -200,15 +251,21 @@ def build_factors(
                     gtsam.noiseModel.Diagonal.Sigmas(np.array(bsig)),
                 )
             )
+            if cfg.current_model:
+                g.add(
+                    gtsam.PriorFactorPoint3(
+                        C(0), np.zeros(3),
+                        gtsam.noiseModel.Diagonal.Sigmas(np.array(
+                            [cfg.current_prior_sigma_mps] * 2 + [cfg.current_prior_vertical_mps]
+                        )),
+                    )
+                )  # fmt: skip
+            links = gtsam.NonlinearFactorGraph()
         else:
             pim = preintegrate(params, inp.imu_t, inp.gyro, inp.accel, inp.t[k - 1], inp.t[k])
-            g.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
-            if use_vo and inp.vo_ok[k]:
-                rel = gtsam.Pose3(gtsam.Rot3(inp.vo_r[k]), inp.vo_t[k])
-                g.add(
-                    gtsam.BetweenFactorPose3(
-                        X(k - 1), X(k), rel, _vo_noise(cfg, float(np.linalg.norm(inp.vo_t[k])))
-                    )
-                )
-        out.append(StateFactors(k, g, vals, pim))
+            links = link_factors(k, inp, cfg, pim, use_vo)
+            g.push_back(links)
+        if cfg.current_model:
+            vals.insert(C(k), np.zeros(3))
+        out.append(StateFactors(k, g, vals, pim, links))
     return out

@@ -11,11 +11,14 @@ from typing import Any
 
 import numpy as np
 import polars as pl
+from evo.core.trajectory import PoseTrajectory3D
 
 from pipelines.odometry.config import OdometryConfig
 from pipelines.odometry.errors import OdometryError
+from pipelines.odometry.evaluation import TrajectoryMetrics, evaluate, trajectory, vo_only_track
 from pipelines.odometry.geometry import R_BC_DOWN, matrix_from_quat, quat_from_matrix
 from pipelines.odometry.graph import GraphInputs
+from pipelines.odometry.plots import plot_trajectories
 from pipelines.odometry.prepare import (
     dead_reckoning,
     gyro_rotation,
@@ -23,13 +26,20 @@ from pipelines.odometry.prepare import (
     interp_rows,
     interpolate_states,
 )
-from pipelines.odometry.scale import scale_estimate, smooth_scales
-from pipelines.odometry.solvers import GraphSolution, solve
+from pipelines.odometry.scale import keyframe_scales, sonar_at
+from pipelines.odometry.solvers import GraphSolution, solve, solve_batch
 from pipelines.odometry.vo import VisualOdometry, VOKeyframes, decode_gray
 from pipelines.version import PIPELINE_VERSION
 from storage import Lake
 
-__all__ = ["run_odometry", "OdometrySummary", "LogResult"]
+__all__ = [
+    "run_odometry",
+    "prepare_log",
+    "compute_vo",
+    "OdometrySummary",
+    "LogResult",
+    "PreparedLog",
+]
 
 
 @dataclass(frozen=True)
@@ -56,6 +66,23 @@ class OdometrySummary:
     logs: tuple[LogResult, ...] = field(default_factory=tuple)
 
 
+@dataclass(frozen=True)
+class PreparedLog:
+    """One log ready for the graph: VO keyframes, scales and the graph inputs (times in s from
+    ``t0`` ns, the first IMU stamp)."""
+
+    log_id: str
+    t0: int
+    kf: VOKeyframes
+    scale_est: np.ndarray
+    scale_raw: np.ndarray
+    scale_source: str
+    vo_source: str
+    inputs: GraphInputs
+    vo_s: float
+    warnings: tuple[str, ...] = ()
+
+
 def _ns_to_s(t: np.ndarray, t0: int) -> np.ndarray:
     return (np.asarray(t, dtype=np.int64) - t0).astype(float) * 1e-9
 
@@ -70,20 +97,37 @@ def _metadata(lake: Lake, log_id: str) -> dict[str, Any]:
     return out if isinstance(out, dict) else {}
 
 
+#: metadata keys that hold a magnetometer hard-iron CALIBRATION (what a calibration routine
+#: measured), never the simulator's true offset (``hard_iron_t`` is hidden state)
+HARD_IRON_CALIBRATION_KEYS = ("hard_iron_estimate_t", "hard_iron_calibration_t")
+
+
 def _find_hard_iron(meta: dict[str, Any]) -> np.ndarray | None:
-    for rec in meta.values():
-        if not isinstance(rec, dict):
-            continue
-        for k, v in rec.items():
-            if "hard_iron" in k:
+    """A hard-iron calibration (tesla, body) from the log metadata, searching one level of JSON
+    values too (the simulator writes it inside ``nav2goal.robot.biases_json``)."""
+
+    def look(d: dict[str, Any], depth: int) -> np.ndarray | None:
+        for k, v in d.items():
+            val = v
+            if isinstance(v, str) and v[:1] in "[{":
                 try:
-                    val = json.loads(v) if isinstance(v, str) else v
+                    val = json.loads(v)
+                except ValueError:
+                    continue
+            if k in HARD_IRON_CALIBRATION_KEYS:
+                try:
                     arr = np.asarray(val, dtype=float).ravel()
-                    if arr.shape == (3,):
-                        return arr
                 except (ValueError, TypeError):
                     continue
-    return None
+                if arr.shape == (3,) and np.all(np.isfinite(arr)):
+                    return arr
+            elif isinstance(val, dict) and depth < 2:
+                found = look(val, depth + 1)
+                if found is not None:
+                    return found
+        return None
+
+    return look(meta, 0)
 
 
 def _camera_k(lake: Lake, log_id: str) -> np.ndarray:
@@ -120,7 +164,88 @@ def _vo_from_table(df: pl.DataFrame) -> tuple[VOKeyframes, np.ndarray, np.ndarra
     return kf, df["scale_est"].fill_null(np.nan).to_numpy(), raw
 
 
-def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
+def compute_vo(
+    lake: Lake, log_id: str, cfg: OdometryConfig, imu_t: np.ndarray, gyro: np.ndarray, t0: int
+) -> VOKeyframes:
+    """Run the gyro-aided VO over a log's down frames (streamed from the lake)."""
+    k_mat = _camera_k(lake, log_id)
+    r_bc = _down_r_bc(_metadata(lake, log_id), log_id)
+
+    def prior(a_ns: int, b_ns: int) -> np.ndarray:
+        rb = gyro_rotation(imu_t, gyro, (a_ns - t0) * 1e-9, (b_ns - t0) * 1e-9)
+        return np.asarray(r_bc.T @ rb @ r_bc, dtype=float)
+
+    vo = VisualOdometry(k_mat, cfg.vo, rotation_prior=prior)
+    for batch in lake.iter_batches("frames", log_id, ["camera", "t_ns", "frame_idx", "image"]):
+        for cam, t_ns, idx, img in zip(
+            batch.column("camera").to_pylist(), batch.column("t_ns").to_pylist(),
+            batch.column("frame_idx").to_pylist(), batch.column("image").to_pylist(),
+            strict=True,
+        ):  # fmt: skip
+            if cam == "down":
+                vo.push(int(t_ns), int(idx), decode_gray(img))
+    return vo.result()
+
+
+def _down_r_bc(meta: dict[str, Any], log_id: str) -> np.ndarray:
+    """The down camera's R_bc from the log metadata (``nav2goal.sensors.down_json``) if stated,
+    else docs/conventions.md's; refuses one that is not the convention's (the graph assumes it)."""
+    rec = meta.get("nav2goal.sensors", {})
+    raw = rec.get("down_json") if isinstance(rec, dict) else None
+    if raw is None:
+        return R_BC_DOWN
+    try:
+        r = np.asarray(json.loads(raw)["R_bc"], dtype=float)
+    except (ValueError, KeyError, TypeError):
+        raise OdometryError(
+            f"log {log_id}: metadata nav2goal.sensors.down_json has no R_bc"
+        ) from None
+    if r.shape != (3, 3) or not np.allclose(r, R_BC_DOWN, atol=1e-6):
+        raise OdometryError(
+            f"log {log_id}: down camera R_bc {r.tolist()} differs from docs/conventions.md's"
+        )
+    return r
+
+
+def _sensor_inputs(
+    t: np.ndarray,
+    imu_t: np.ndarray, gyro: np.ndarray, acc: np.ndarray,
+    dep: tuple[np.ndarray, np.ndarray] | None,
+    mag: tuple[np.ndarray, np.ndarray] | None,
+    b_world: np.ndarray, thrust: float,
+    vo: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> GraphInputs:  # fmt: skip
+    """Graph inputs at times ``t`` (s): depth, corrected field, accelerometer, dead reckoning;
+    ``vo`` = (tracked, body rotations, metric translations) or none (no VO links)."""
+    n = len(t)
+    depth_kf = interp_rows(t, dep[0], dep[1])[:, 0] if dep is not None else np.full(n, np.nan)
+    mag_kf = interp_rows(t, mag[0], mag[1]) if mag is not None else np.full((n, 3), np.nan)
+    acc_kf = interp_rows(t, imu_t, acc)
+    ok_mag = np.all(np.isfinite(mag_kf), axis=1)
+    mag_init = np.where(ok_mag[:, None], mag_kf, b_world @ np.eye(3))
+    r0, p0, v0 = dead_reckoning(t, acc_kf, mag_init, depth_kf, b_world, thrust)
+    if vo is None:
+        vo = (np.zeros(n, bool), np.broadcast_to(np.eye(3), (n, 3, 3)).copy(), np.zeros((n, 3)))
+    return GraphInputs(
+        t, imu_t, gyro, acc, depth_kf, mag_kf, acc_kf, vo[0], vo[1], vo[2], r0, p0, v0, b_world
+    )
+
+
+def gyro_bias_presolve(inp: GraphInputs, cfg: OdometryConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Gyro bias (rad/s, body) over time from a VO-free batch solve (IMU, magnetometer, depth,
+    speed prior) on ``inp``'s grid: returns (t, bias (n, 3)). The VO's rotation prior integrates
+    the gyro over a keyframe pair; an uncorrected bias of 0.01 rad/s over 0.3 s shifts the
+    flow by about 0.3 px against 8 px of parallax, biasing the triangulated depths (and so the
+    sonar scale) by about 4 %: measured on a simulator log with a 0.012 rad/s pitch-rate bias."""
+    sol = solve_batch(inp, cfg.graph, use_vo=False, marginals=False)
+    return inp.t, sol.bias[:, 3:6]
+
+
+def prepare_log(lake: Lake, log_id: str, cfg: OdometryConfig) -> PreparedLog:
+    """Read a log's sensors, run (or reuse) VO and the sonar scale, build the graph inputs.
+
+    Raises :class:`OdometryError` naming the log and what is missing (IMU, down frames).
+    """
     warnings: list[str] = []
     imu = lake.read("imu", log_id)
     if imu.height < 2:
@@ -137,73 +262,16 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
     imu_t = _ns_to_s(imu["t_ns"].to_numpy(), t0)
     gyro = imu.select("gx", "gy", "gz").to_numpy()
     acc = imu.select("ax", "ay", "az").to_numpy()
-    # --- VO --------------------------------------------------------------------------
-    tv = time.perf_counter()
-    stored = lake.read("vo", log_id) if lake.has("vo", log_id) else None
-    if stored is not None and stored.height > 1 and not cfg.vo.force:
-        kf, scale_s, scale_raw = _vo_from_table(stored)
-        scale_source = "stored vo table"
-        source = stored["source"][0] or "stored"
+    dep_df = lake.read("depth", log_id) if lake.has("depth", log_id) else None
+    dep = None
+    if dep_df is not None and dep_df.height:
+        dep = (_ns_to_s(dep_df["t_ns"].to_numpy(), t0), dep_df["depth_m"].to_numpy())
     else:
-        k_mat = _camera_k(lake, log_id)
-
-        def prior(a_ns: int, b_ns: int) -> np.ndarray:
-            rb = gyro_rotation(imu_t, gyro, (a_ns - t0) * 1e-9, (b_ns - t0) * 1e-9)
-            return R_BC_DOWN.T @ rb @ R_BC_DOWN
-
-        vo = VisualOdometry(k_mat, cfg.vo, rotation_prior=prior)
-        for batch in lake.iter_batches("frames", log_id, ["camera", "t_ns", "frame_idx", "image"]):
-            for cam, t_ns, idx, img in zip(
-                batch.column("camera").to_pylist(), batch.column("t_ns").to_pylist(),
-                batch.column("frame_idx").to_pylist(), batch.column("image").to_pylist(),
-                strict=True,
-            ):  # fmt: skip
-                if cam == "down":
-                    vo.push(int(t_ns), int(idx), decode_gray(img))
-        kf = vo.result()
-        source = "computed"
-        # --- sonar scale -----------------------------------------------------------------
-        sonar = lake.read("sonar", log_id) if lake.has("sonar", log_id) else None
-        kf_s = _ns_to_s(kf.t_ns, t0)
-        scale_raw = np.full(len(kf), np.nan)
-        if sonar is not None and sonar.filter(pl.col("valid")).height > 0:
-            sv = sonar.filter(pl.col("valid") & pl.col("range_m").is_finite())
-            st = _ns_to_s(sv["t_ns"].to_numpy(), t0)
-            sr = sv["range_m"].to_numpy()
-            for i in np.flatnonzero(kf.tracked):
-                j = int(np.searchsorted(st, kf_s[i], side="right")) - 1  # latest reading
-                if j >= 0 and kf_s[i] - st[j] <= 0.3:
-                    scale_raw[i] = scale_estimate(kf.points[i], float(sr[j]), cfg.scale)
-            scale_s = smooth_scales(scale_raw, kf.segment, cfg.scale.horizon)
-            scale_source = "sonar"
-        else:
-            scale_s = np.full(len(kf), np.nan)
-            scale_source = "speed prior"
-            warnings.append(f"log {log_id}: no valid sonar; VO scale from the speed prior")
-        # segments without any sonar estimate: units per metre from the speed prior
-        for seg in np.unique(kf.segment[kf.tracked]):
-            m = kf.segment == seg
-            if not np.isfinite(scale_s[m]).any():
-                dts = np.r_[np.nan, np.diff(kf_s)][m & kf.tracked]
-                u = np.linalg.norm(kf.t_cam[m & kf.tracked], axis=1)
-                scale_s[m] = float(np.nanmedian(u / (g.thrust_speed_mps * dts)))
-    vo_s = time.perf_counter() - tv
-    # --- graph inputs ------------------------------------------------------------------
-    t = _ns_to_s(kf.t_ns, t0)
-    keep = np.r_[True, np.diff(t) > 1e-6]
-    if not keep.all():
-        raise OdometryError(f"log {log_id}: duplicate VO keyframe times in table vo")
-    dep = lake.read("depth", log_id) if lake.has("depth", log_id) else None
-    depth_kf = (
-        interp_rows(t, _ns_to_s(dep["t_ns"].to_numpy(), t0), dep["depth_m"].to_numpy())[:, 0]
-        if dep is not None and dep.height
-        else np.full(len(t), np.nan)
-    )
-    if dep is None or dep.height == 0:
         warnings.append(f"log {log_id}: no depth; z is unconstrained but for the IMU")
-    mag = lake.read("mag", log_id) if lake.has("mag", log_id) else None
-    if mag is not None and mag.height:
-        m_all = mag.select("mx", "my", "mz").to_numpy()
+    mag_df = lake.read("mag", log_id) if lake.has("mag", log_id) else None
+    mag = None
+    if mag_df is not None and mag_df.height:
+        m_all = mag_df.select("mx", "my", "mz").to_numpy()
         hard = (
             np.asarray(g.hard_iron_t)
             if g.hard_iron_t is not None
@@ -212,24 +280,78 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
         if hard is None:
             hard, cover = hard_iron_circle_fit(m_all, b_world)
             if cover < np.pi:
+                hard = np.zeros(3)
                 warnings.append(
-                    f"log {log_id}: heading spans {np.degrees(cover):.0f} deg; hard-iron fit weak"
+                    f"log {log_id}: no hard-iron calibration in the log metadata and the heading "
+                    f"spans only {np.degrees(cover):.0f} deg (< 180) for a fit; magnetometer "
+                    "used uncalibrated"
                 )
-        mag_kf = interp_rows(t, _ns_to_s(mag["t_ns"].to_numpy(), t0), m_all - hard)
+        mag = (_ns_to_s(mag_df["t_ns"].to_numpy(), t0), m_all - hard)
     else:
-        mag_kf = np.full((len(t), 3), np.nan)
         warnings.append(f"log {log_id}: no magnetometer; heading from the gyro alone")
-    acc_kf = interp_rows(t, imu_t, acc)
-    ok_mag = np.all(np.isfinite(mag_kf), axis=1)
-    mag_init = np.where(ok_mag[:, None], mag_kf, b_world @ np.eye(3))
-    r0, p0, v0 = dead_reckoning(t, acc_kf, mag_init, depth_kf, b_world, g.thrust_speed_mps)
+
+    def inputs_at(t: np.ndarray, vo: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                  ) -> GraphInputs:  # fmt: skip
+        return _sensor_inputs(t, imu_t, gyro, acc, dep, mag, b_world, g.thrust_speed_mps, vo)
+
+    # --- VO ----------------------------------------------------------------------------
+    tv = time.perf_counter()
+    stored = lake.read("vo", log_id) if lake.has("vo", log_id) else None
+    if stored is not None and stored.height > 1 and not cfg.vo.force:
+        kf, scale_s, scale_raw = _vo_from_table(stored)
+        scale_source = "stored vo table"
+        source = stored["source"][0] or "stored"
+    else:
+        gyro_vo = gyro
+        if cfg.vo.gyro_bias_presolve:
+            grid = np.arange(0.0, imu_t[-1], cfg.vo.presolve_step_s)
+            try:
+                bt, bias = gyro_bias_presolve(inputs_at(grid), cfg)
+                gyro_vo = gyro - interp_rows(imu_t, bt, bias, max_gap_s=np.inf)
+            except RuntimeError as e:
+                warnings.append(f"log {log_id}: gyro-bias presolve failed ({str(e).strip()[:60]})")
+        kf = compute_vo(lake, log_id, cfg, imu_t, gyro_vo, t0)
+        source = "computed"
+        # --- sonar scale, per keyframe -----------------------------------------------------
+        kf_s = _ns_to_s(kf.t_ns, t0)
+        sonar = lake.read("sonar", log_id) if lake.has("sonar", log_id) else None
+        if sonar is not None and sonar.filter(pl.col("valid")).height > 0:
+            sv = sonar.filter(pl.col("valid") & pl.col("range_m").is_finite())
+            r_kf = sonar_at(kf_s, _ns_to_s(sv["t_ns"].to_numpy(), t0), sv["range_m"].to_numpy(),
+                            cfg.scale.max_sonar_gap_s)  # fmt: skip
+            scale_raw = keyframe_scales(kf.points, kf.tracked, r_kf, cfg.scale)
+            scale_source = "sonar"
+        else:
+            scale_raw = np.full(len(kf), np.nan)
+            scale_source = "speed prior"
+            warnings.append(f"log {log_id}: no valid sonar; VO scale from the speed prior")
+        scale_s = scale_raw.copy()
+        if scale_source == "speed prior":
+            # units (one baseline) per metre if the robot moved at the thrust speed
+            dts = np.r_[np.nan, np.diff(kf_s)]
+            scale_s[kf.tracked] = 1.0 / (g.thrust_speed_mps * dts[kf.tracked])
+    vo_s = time.perf_counter() - tv
+    # --- graph inputs ------------------------------------------------------------------
+    t = _ns_to_s(kf.t_ns, t0)
+    if not np.all(np.diff(t) > 1e-6):
+        raise OdometryError(f"log {log_id}: duplicate VO keyframe times in table vo")
     tracked = kf.tracked & np.isfinite(scale_s) & (scale_s > 0) & cfg.use_vo
     s_safe = np.where(tracked, scale_s, 1.0)
     vo_r = np.einsum("ij,njk,lk->nil", R_BC_DOWN, kf.r_cam, R_BC_DOWN)
     vo_t = (kf.t_cam @ R_BC_DOWN.T) / s_safe[:, None]
-    inp = GraphInputs(
-        t, imu_t, gyro, acc, depth_kf, mag_kf, acc_kf, tracked, vo_r, vo_t, r0, p0, v0, b_world
+    inp = inputs_at(t, (tracked, vo_r, vo_t))
+    return PreparedLog(
+        log_id, t0, kf, scale_s, scale_raw, scale_source, source, inp, vo_s, tuple(warnings)
     )
+
+
+def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
+    prep = prepare_log(lake, log_id, cfg)
+    g = cfg.graph
+    inp, kf, t0, tracked = prep.inputs, prep.kf, prep.t0, prep.inputs.vo_ok
+    scale_s, scale_raw, source = prep.scale_est, prep.scale_raw, prep.vo_source
+    warnings = list(prep.warnings)
+    vo_r = inp.vo_r
     try:
         sol = solve(inp, g, cfg.solver)
     except RuntimeError as e:
@@ -259,12 +381,14 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
         "scale_raw": scale_raw, "segment_id": kf.segment, "frame_idx": kf.frame_idx,
     })  # fmt: skip
     with lake.transaction() as tx:
-        tx.write("vo", log_id, vo_df)
+        if prep.scale_source != "stored vo table":
+            tx.write("vo", log_id, vo_df)
         if poses is not None:
             tx.write("poses", log_id, poses)
     return LogResult(
         log_id, len(kf), float(kf.tracked.mean()), len(t_front), len(t_rate), sol.solver,
-        vo_s, sol.build_s, sol.solve_s, sol.marginals_s, scale_source, tuple(warnings),
+        prep.vo_s, sol.build_s, sol.solve_s, sol.marginals_s, prep.scale_source,
+        tuple(warnings),
     )  # fmt: skip
 
 
@@ -298,3 +422,97 @@ def run_odometry(
     if not ids:
         raise OdometryError(f"lake {lake.root}: no logs with imu or frames")
     return OdometrySummary(str(lake.root), tuple(_process(lake, i, config) for i in ids))
+
+
+@dataclass(frozen=True)
+class LogEval:
+    """Evaluation of one log: metrics per trajectory and the plot written."""
+
+    log_id: str
+    metrics: tuple[TrajectoryMetrics, ...]
+    plot: str
+    alignment: str = "origin (horizontal shift to the ground truth's start; no rotation/scale)"
+
+
+@dataclass(frozen=True)
+class EvalSummary:
+    lake: str
+    logs: tuple[LogEval, ...] = field(default_factory=tuple)
+    skipped: tuple[str, ...] = ()
+
+
+def _pose_traj(df: pl.DataFrame, t0: int, name: str) -> PoseTrajectory3D:
+    return trajectory(
+        _ns_to_s(df["t_ns"].to_numpy(), t0),
+        df.select("x", "y", "z").to_numpy(),
+        df.select("qw", "qx", "qy", "qz").to_numpy(),
+        name,
+    )
+
+
+def _eval_log(lake: Lake, log_id: str, out: Path, cfg: OdometryConfig) -> LogEval:
+    prep = prepare_log(lake, log_id, cfg)
+    t0, inp = prep.t0, prep.inputs
+    gt = _pose_traj(lake.read("ground_truth", log_id), t0, "ground_truth")
+    trajs: dict[str, PoseTrajectory3D] = {}
+    if lake.has("poses", log_id):
+        poses = lake.read("poses", log_id).filter(pl.col("kind") == "rate")
+        if poses.height > 1:
+            trajs["poses"] = _pose_traj(poses, t0, "poses")
+    if lake.has("onboard_odom", log_id):
+        trajs["onboard_odom"] = _pose_traj(lake.read("onboard_odom", log_id), t0, "onboard_odom")
+    p_vo, q_vo = vo_only_track(
+        inp.t, inp.vo_ok, inp.vo_r, inp.vo_t, inp.init_r[0], inp.imu_t, inp.gyro
+    )
+    p_vo[:, 2] += inp.init_p[0, 2]
+    trajs["vo_only"] = trajectory(inp.t, p_vo, q_vo, "vo_only")
+    trajs["dead_reckoning"] = trajectory(
+        inp.t, inp.init_p, quat_from_matrix(inp.init_r), "dead_reckoning"
+    )
+    results, aligned = [], {}
+    for name, tr in trajs.items():
+        m, est_a, ref_a = evaluate(tr, gt, name)
+        results.append(m)
+        aligned[name] = (est_a, ref_a)
+    out.mkdir(parents=True, exist_ok=True)
+    plot = out / f"odometry_{log_id}.png"
+    plot_trajectories(aligned, gt, plot, title=f"log {log_id}")
+    ev = LogEval(log_id, tuple(results), str(plot))
+    lake.write_meta(
+        f"odometry_eval/{log_id}",
+        {
+            "log_id": log_id,
+            "alignment": ev.alignment,
+            "vo_tracked_frac": float(prep.kf.tracked.mean()),
+            "scale_source": prep.scale_source,
+            "plot": str(plot),
+            "pipeline_version": PIPELINE_VERSION,
+            "metrics": {m.name: m.as_dict() for m in results},
+        },
+    )
+    return ev
+
+
+def run_odometry_eval(
+    lake_root: str | Path,
+    out_dir: str | Path,
+    *,
+    log_id: str | None = None,
+    config: OdometryConfig = OdometryConfig(),  # noqa: B008
+) -> EvalSummary:
+    """Compare ``poses``, ``onboard_odom``, VO-only and dead reckoning with ``ground_truth``
+    (evo APE/RPE) for every log that has ground truth; a table per log in lake meta
+    ``odometry_eval/<log_id>`` and a trajectory plot ``<out_dir>/odometry_<log_id>.png``."""
+    lake = Lake(lake_root)
+    ids = [log_id] if log_id else sorted(lake.keys("ground_truth"))
+    if not ids:
+        raise OdometryError(f"lake {lake.root}: no log has a ground_truth table to evaluate")
+    done, skipped = [], []
+    for i in ids:
+        if not lake.has("ground_truth", i):
+            raise OdometryError(f"log {i}: no ground_truth table; nothing to evaluate against")
+        if not lake.has("vo", i):
+            skipped.append(f"{i}: no vo table (run `nav2goal odometry` first)")
+            continue
+        done.append(_eval_log(lake, i, Path(out_dir), config))
+    return EvalSummary(str(lake.root), tuple(done), tuple(skipped))

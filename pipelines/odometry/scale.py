@@ -1,9 +1,12 @@
 """Sonar scale of monocular VO, as the paper's State Estimation section.
 
 ``s_hat_t = mean_{p in S_t} |p| / r_t`` with ``S_t`` the triangulated points (camera frame,
-odometry units) within the sonar cone ``arccos(p.z / |p|) <= alpha`` and ``r_t`` the latest
-valid sonar range (m). So s is **odometry units per metre**: metres = units / s. The smoothed
-``s_tilde`` is the mean of the last H estimates of the same VO segment (one scale per segment).
+odometry units) within the sonar cone ``arccos(p.z / |p|) <= alpha`` and ``r_t`` the valid
+sonar range (m) at the keyframe's time. So s is **odometry units per metre**: metres = units / s.
+Every VO pair has its own unit (its baseline, see vo.py), so each keyframe's scale stands on its
+own: the paper's smoothing over H estimates needs one unit across keyframes, which scale
+chaining gave only with drift (and a trailing mean lags it); independent per-pair errors
+average out in the factor graph instead.
 
 The sonar returns the NEAREST terrain in its cone while the paper averages |p| over the cone:
 over flat ground at altitude h the cone mean is about 1.08 h (points uniform over the cone's
@@ -18,7 +21,7 @@ from numpy.typing import NDArray
 
 from pipelines.odometry.config import ScaleConfig
 
-__all__ = ["cone_points", "scale_estimate", "smooth_scales"]
+__all__ = ["cone_points", "keyframe_scales", "scale_estimate", "sonar_at"]
 
 F64 = NDArray[np.float64]
 
@@ -29,7 +32,8 @@ def cone_points(points_cam: F64, half_angle_rad: float) -> F64:
     nrm = np.linalg.norm(p, axis=1)
     ok = nrm > 0
     cosang = np.where(ok, p[:, 2] / np.where(ok, nrm, 1.0), -1.0)
-    return p[cosang >= np.cos(half_angle_rad)]
+    out: F64 = p[cosang >= np.cos(half_angle_rad)]
+    return out
 
 
 def scale_estimate(points_cam: F64, range_m: float, cfg: ScaleConfig = ScaleConfig()) -> float:  # noqa: B008
@@ -44,25 +48,35 @@ def scale_estimate(points_cam: F64, range_m: float, cfg: ScaleConfig = ScaleConf
     return float(stat / range_m)
 
 
-def smooth_scales(raw: F64, segment: NDArray[np.int32], horizon: int) -> F64:
-    """Mean of the last ``horizon`` finite estimates within each segment (NaN before the first).
+def sonar_at(t: F64, sonar_t: F64, sonar_r: F64, max_gap_s: float) -> F64:
+    """Sonar range (m) at times ``t`` (s): linear between the valid readings that bracket each
+    time when both lie within ``max_gap_s``, else the nearest within ``max_gap_s``, else NaN."""
+    out = np.full(len(t), np.nan)
+    if len(sonar_t) == 0:
+        return out
+    j = np.clip(np.searchsorted(sonar_t, t), 1, max(len(sonar_t) - 1, 1))
+    i = j - 1
+    ta, tb = sonar_t[i], sonar_t[np.minimum(j, len(sonar_t) - 1)]
+    ra, rb = sonar_r[i], sonar_r[np.minimum(j, len(sonar_r) - 1)]
+    both = (t - ta <= max_gap_s) & (tb - t <= max_gap_s) & (tb > ta) & (ta <= t) & (t <= tb)
+    w = np.where(both, (t - ta) / np.where(tb > ta, tb - ta, 1.0), 0.0)
+    out[both] = (ra + w * (rb - ra))[both]
+    da, db = np.abs(t - ta), np.abs(tb - t)
+    near = np.where(da <= db, ra, rb)
+    dn = np.minimum(da, db)
+    rest = ~both & (dn <= max_gap_s)
+    out[rest] = near[rest]
+    return out
 
-    Keyframes of a segment before its first estimate take that first smoothed value (offline
-    we may look ahead); a segment with no estimate stays NaN.
-    """
-    out = np.full(len(raw), np.nan)
-    for seg in np.unique(segment):
-        if seg < 0:
-            continue
-        idx = np.flatnonzero(segment == seg)
-        hist: list[float] = []
-        for i in idx:
-            if np.isfinite(raw[i]):
-                hist.append(float(raw[i]))
-                hist = hist[-horizon:]
-            if hist:
-                out[i] = float(np.mean(hist))
-        first = idx[np.isfinite(out[idx])]
-        if len(first):
-            out[idx[: np.searchsorted(idx, first[0])]] = out[first[0]]
+
+def keyframe_scales(
+    points: list[F64],
+    tracked: NDArray[np.bool_],
+    range_m: F64,
+    cfg: ScaleConfig = ScaleConfig(),  # noqa: B008
+) -> F64:
+    """s_hat per keyframe (units of that pair per metre): NaN where untracked or no estimate."""
+    out = np.full(len(points), np.nan)
+    for k in np.flatnonzero(tracked):
+        out[k] = scale_estimate(points[k], float(range_m[k]), cfg)
     return out

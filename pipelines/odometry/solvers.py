@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, V, X
+from gtsam.symbol_shorthand import B, C, V, X
 from numpy.typing import NDArray
 
 from pipelines.odometry.config import GraphConfig, Solver
@@ -160,6 +160,8 @@ def _incremental(
             vals.insert(X(k), pose)
             vals.insert(V(k), vel)
             vals.insert(B(k), bias)
+            if cfg.current_model:
+                vals.insert(C(k), latest.atVector(C(k - 1)))
             rs = inp.init_r.copy()
             rs[k] = pose.rotation().matrix()
             factors = build_factors_for(inp, cfg, k, rs, s)
@@ -169,6 +171,8 @@ def _incremental(
             latest = smoother.calculateEstimate()
         else:
             stamps = {X(k): inp.t[k], V(k): inp.t[k], B(k): inp.t[k]}
+            if cfg.current_model:
+                stamps[C(k)] = inp.t[k]
             smoother.update(factors, vals, stamps)
             latest = smoother.calculateEstimate()
             while oldest < k and inp.t[k] - inp.t[oldest] >= lag_s * 0.95:
@@ -198,11 +202,7 @@ def build_factors_for(
 
     assert isinstance(s, StateFactors)
     g = state_measurement_factors(k, inp, cfg, r_speed[k])
-    # keep the link factors (IMU, VO) of the prebuilt group: they are its non-unary factors
-    for i in range(s.factors.size()):
-        f = s.factors.at(i)
-        if len(f.keys()) > 1:
-            g.add(f)
+    g.push_back(s.links)  # the prebuilt IMU, VO and current links
     return g
 
 

@@ -1,13 +1,22 @@
 """Monocular visual odometry on the downward camera (OpenCV), pure: images in, keyframes out.
 
 Per frame: KLT tracks (calcOpticalFlowPyrLK, forward-backward checked). A keyframe is taken
-when the median parallax since the last keyframe reaches ``min_parallax_px``, when the tracks
-thin out, or after ``max_keyframe_gap_s``. At a keyframe: essential matrix with RANSAC
-(findEssentialMat / recoverPose), inliers triangulated in the camera frame of the new
-keyframe. Translations are in *odometry units*: the first pair of a tracked segment has unit
-baseline; later pairs are rescaled so that points seen by both pairs keep their distance, so
-one segment has one (slowly drifting) scale, as DSO's. ``tracked`` is False where the motion
-could not be estimated honestly (too few tracks, inliers or parallax): over sand VO says so.
+when the median parallax since the last keyframe reaches ``min_parallax_px`` or after
+``max_keyframe_gap_s``. Where the tracks thin out (sand, open water) the last keyframe, if its
+own motion is unknown anyway, is moved forward to the current frame and features are detected
+afresh ("re-anchoring"), so featureless stretches yield one untracked keyframe per
+``max_keyframe_gap_s`` rather than one per frame.
+
+At a keyframe: essential matrix with RANSAC (findEssentialMat) for the inliers; with a gyro
+rotation prior (the usual case) the rotation IS the gyro's and only the translation direction
+is solved (t is orthogonal to (R x1) x x2 for every inlier; the sign from cheirality), which
+removes the rotation error that otherwise biases the triangulated depths of a small-parallax
+pair; without one, recoverPose. Inliers are triangulated in the camera frame of the new
+keyframe. Each tracked pair has its own unit: ``|t_cam| = 1`` (the pair's baseline) and its
+points in baselines, so the metric scale of every pair comes from the sonar on its own (no
+scale chaining between pairs, which drifted by a factor 2 over 30 keyframes on the simulator's
+logs). ``tracked`` is False where the motion could not be estimated honestly (too few tracks,
+inliers or parallax): over sand VO says so.
 """
 
 from __future__ import annotations
@@ -82,7 +91,6 @@ class VisualOdometry:
         self._ids = np.zeros(0, np.int64)
         self._next_id = 0
         self._kf_t: int | None = None
-        self._prev_depth: dict[int, float] = {}  # track id -> distance at last keyframe (units)
         self._segment = -1
         self._last_tracked = False
         self._rows: list[tuple[int, int, bool, int, int, int, F64, F64, F64]] = []
@@ -140,6 +148,17 @@ class VisualOdometry:
             else 0.0
         )
         gap = (t_ns - self._kf_t) * 1e-9
+        # too few tracks to ever measure the motion from the last keyframe, whose own motion
+        # is unknown: move it here (within the gap limit) and detect afresh
+        if (
+            len(self._pts) < c.min_tracks
+            and not self._rows[-1][2]
+            and len(self._rows) > 1
+            and (t_ns - self._rows[-2][0]) * 1e-9 <= c.max_keyframe_gap_s
+        ):
+            self._rows.pop()
+            self._keyframe(t_ns, frame_idx, img, first=True)
+            return
         if par >= c.min_parallax_px or gap >= c.max_keyframe_gap_s or len(self._pts) < c.min_tracks:
             self._keyframe(t_ns, frame_idx, img, parallax=par)
 
@@ -150,8 +169,7 @@ class VisualOdometry:
         c = self.cfg
         n = len(self._pts)
         eye, zero, empty = np.eye(3), np.zeros(3), np.zeros((0, 3))
-        row = (t_ns, frame_idx, False, n, 0, self._segment, eye, zero, empty)
-        depths: dict[int, float] = {}
+        row = (t_ns, frame_idx, False, n, 0, -1, eye, zero, empty)
         if not first and n >= c.min_tracks and parallax >= 0.5 * c.min_parallax_px:
             prior = (
                 self.rotation_prior(self._kf_t, t_ns)
@@ -160,38 +178,19 @@ class VisualOdometry:
             )
             res = self._motion(prior)
             if res is not None:
-                r_cam, t_cam, pts_k, ids, n_in = res
+                r_cam, t_cam, pts_k, _, n_in = res
                 if not self._last_tracked:
                     self._segment += 1
-                    self._prev_depth = {}
-                common = [i for i, d in enumerate(ids) if int(d) in self._prev_depth]
-                if self._last_tracked and len(common) >= 5:
-                    # distances at keyframe k-1 seen by both pairs fix the relative scale
-                    p_prev = (pts_k[common] - t_cam) @ r_cam  # back into camera k-1
-                    ratio = np.median(
-                        [self._prev_depth[int(ids[i])] for i in common]
-                        / np.linalg.norm(p_prev, axis=1)
-                    )
-                    t_cam, pts_k = t_cam * ratio, pts_k * ratio
-                elif self._last_tracked:
-                    self._segment += 1  # no shared points: a new scale
-                depths = {int(d): float(np.linalg.norm(p)) for d, p in zip(ids, pts_k, strict=True)}
                 row = (t_ns, frame_idx, True, n, n_in, self._segment, r_cam, t_cam, pts_k)
         self._last_tracked = bool(row[2])
-        self._prev_depth = depths
         self._rows.append(row)
         self._kf_t = t_ns
         self._kf_pts = self._pts.copy()
         self._detect(img)
 
     def _motion(self, prior: F64 | None) -> tuple[F64, F64, F64, I64, int] | None:
-        """Relative motion; ``prior``: camera k in camera k-1 rotation from the gyro, if any.
-
-        Over near-planar ground the essential matrix has a twin solution that fits every
-        point; recoverPose then finds few points in front of both cameras. Where the vision
-        rotation disagrees with the gyro by more than ``max_rotation_disagreement_deg`` or
-        the cheirality count is low, the translation is re-solved with the gyro rotation
-        (t is orthogonal to (R x1) x x2 for every inlier) and checked the same way.
+        """Relative motion (unit translation); ``prior``: camera k in camera k-1 rotation from
+        the gyro, if any. Returns (R, t, points in camera k, their track ids, inliers) or None.
         """
         c = self.cfg
         a = self._kf_pts.astype(np.float64)
@@ -201,26 +200,26 @@ class VisualOdometry:
         )
         if e is None or mask is None or e.shape[0] < 3:
             return None
-        n_in, r, t, mask2 = cv2.recoverPose(e[:3], a, b, self.k, mask=mask.copy())
-        if prior is not None:
-            r_gyro = prior.T  # x_k = R x_{k-1}
-            ang = np.degrees(np.linalg.norm(cv2.Rodrigues(r @ r_gyro.T)[0]))
-            if ang > c.max_rotation_disagreement_deg or n_in < c.min_inlier_ratio * len(a):
-                m = mask.ravel() > 0
-                ka = np.linalg.inv(self.k)
-                u1 = (np.c_[a, np.ones(len(a))] @ ka.T)[m]
-                u2 = (np.c_[b, np.ones(len(b))] @ ka.T)[m]
-                nrm = np.cross(u1 @ r_gyro.T, u2)
-                if len(nrm) < 8:
-                    return None
-                t_dir = np.linalg.svd(nrm)[2][-1]
-                tx = np.array(
-                    [[0, -t_dir[2], t_dir[1]], [t_dir[2], 0, -t_dir[0]], [-t_dir[1], t_dir[0], 0]]
-                )
-                n_in, r, t, mask2 = cv2.recoverPose(tx @ r_gyro, a, b, self.k, mask=mask.copy())
-                ang = np.degrees(np.linalg.norm(cv2.Rodrigues(r @ r_gyro.T)[0]))
-                if ang > c.max_rotation_disagreement_deg:
-                    return None
+        if prior is None:
+            n_in, r, t, mask2 = cv2.recoverPose(e[:3], a, b, self.k, mask=mask.copy())
+        else:
+            r = prior.T  # x_k = R x_{k-1}
+            m = mask.ravel() > 0
+            if m.sum() < 8:
+                return None
+            ka = np.linalg.inv(self.k)
+            u1 = (np.c_[a, np.ones(len(a))] @ ka.T)[m]
+            u2 = (np.c_[b, np.ones(len(b))] @ ka.T)[m]
+            nrm = np.cross(u1 @ r.T, u2)
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+            t_dir = np.linalg.svd(nrm)[2][-1]
+            tx = np.array(
+                [[0, -t_dir[2], t_dir[1]], [t_dir[2], 0, -t_dir[0]], [-t_dir[1], t_dir[0], 0]]
+            )
+            n_in, r2, t, mask2 = cv2.recoverPose(tx @ r, a, b, self.k, mask=mask.copy())
+            ang = np.degrees(np.linalg.norm(cv2.Rodrigues(r2 @ r.T)[0]))
+            if ang > c.max_rotation_disagreement_deg:
+                return None  # the twin rotation won: the data contradict the gyro
         inl = mask2.ravel() > 0
         if n_in < c.min_inliers or n_in < c.min_inlier_ratio * len(a):
             return None
@@ -231,9 +230,10 @@ class VisualOdometry:
         x1 = (xh[:3] / xh[3]).T
         x2 = x1 @ r.T + t.ravel()
         good = (x1[:, 2] > 0) & (x2[:, 2] > 0) & np.all(np.isfinite(x2), axis=1)
-        r_rel = r.T  # camera k in camera k-1
-        t_rel = (-r.T @ t).ravel()
-        return r_rel, t_rel, x2[good], self._ids[inl][good], int(n_in)
+        r_rel = np.asarray(r.T, dtype=float)  # camera k in camera k-1
+        t_rel = np.asarray(-r.T @ t, dtype=float).ravel()
+        pts = np.asarray(x2[good], dtype=float)
+        return r_rel, t_rel, pts, np.asarray(self._ids[inl][good], np.int64), int(n_in)
 
     def result(self) -> VOKeyframes:
         rows = self._rows

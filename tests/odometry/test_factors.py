@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import json
+
 import gtsam
 import numpy as np
 import pytest
 from gtsam.symbol_shorthand import X
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pipelines.odometry.config import GraphConfig, ScaleConfig
 from pipelines.odometry.geometry import triad
 from pipelines.odometry.graph import GraphInputs, imu_params, preintegrate
-from pipelines.odometry.scale import scale_estimate, smooth_scales
+from pipelines.odometry.run import _find_hard_iron
+from pipelines.odometry.scale import keyframe_scales, scale_estimate, sonar_at
 from pipelines.odometry.solvers import solve
 from pipelines.odometry.synthetic import B_WORLD, simulate_swim
 
@@ -58,11 +63,47 @@ def test_scale_flat_ground_nearest_vs_paper() -> None:
     assert np.isnan(scale_estimate(pts, float("inf"), cfg))
 
 
-def test_smooth_scales_horizon_and_segments() -> None:
-    raw = np.array([np.nan, 1, 2, 3, np.nan, 10, 20])
-    seg = np.array([0, 0, 0, 0, 0, 1, 1], np.int32)
-    out = smooth_scales(raw, seg, 2)
-    assert np.allclose(out, [1, 1, 1.5, 2.5, 2.5, 10, 15])
+def test_sonar_at_interpolates_between_bracketing_readings_only() -> None:
+    st = np.array([0.0, 0.1, 0.2, 1.0])
+    sr = np.array([1.0, 2.0, 4.0, 8.0])
+    out = sonar_at(np.array([0.05, 0.15, 0.21, 0.6, 1.05, 2.0]), st, sr, 0.15)
+    assert out[0] == pytest.approx(1.5) and out[1] == pytest.approx(3.0)
+    assert out[2] == pytest.approx(4.0)  # nearest: the next reading is 0.79 s away
+    assert np.isnan(out[3]) and out[4] == pytest.approx(8.0) and np.isnan(out[5])
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(0.2, 9.0), min_size=2, max_size=30),
+    st.floats(0.0, 1.0),
+)
+def test_sonar_at_stays_within_its_readings(ranges: list[float], frac: float) -> None:
+    t = np.arange(len(ranges)) * 0.1
+    r = np.asarray(ranges)
+    tq = np.array([frac * t[-1]])
+    out = sonar_at(tq, t, r, 0.15)[0]
+    j = int(np.clip(np.searchsorted(t, tq[0]), 1, len(t) - 1))
+    assert min(r[j - 1], r[j]) - 1e-9 <= out <= max(r[j - 1], r[j]) + 1e-9
+
+
+def test_keyframe_scales_only_where_tracked() -> None:
+    h = 2.0
+    g = np.stack(np.meshgrid(np.linspace(-1, 1, 21), np.linspace(-1, 1, 21)), -1).reshape(-1, 2)
+    pts = np.c_[g * h, np.full(len(g), h)] * 5.0  # 5 units per metre
+    out = keyframe_scales([pts, pts, pts], np.array([False, True, True]), np.array([h, h, np.inf]))
+    assert np.isnan(out[0]) and out[1] == pytest.approx(5.0) and np.isnan(out[2])
+
+
+def test_hard_iron_comes_from_the_calibration_never_the_true_offset() -> None:
+    meta = {
+        "nav2goal.robot": {
+            "biases_json": json.dumps({"hard_iron_t": [1.0, 2.0, 3.0],
+                                       "hard_iron_estimate_t": [1.1, 2.1, 2.9]}),
+        }
+    }  # fmt: skip
+    assert np.allclose(_find_hard_iron(meta), [1.1, 2.1, 2.9])
+    del_est = {"nav2goal.robot": {"biases_json": json.dumps({"hard_iron_t": [1.0, 2.0, 3.0]})}}
+    assert _find_hard_iron(del_est) is None
 
 
 def _inputs(seconds: float, gap: bool) -> tuple[GraphInputs, np.ndarray]:

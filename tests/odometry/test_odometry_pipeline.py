@@ -9,6 +9,7 @@ import polars as pl
 import pytest
 
 from pipelines.odometry import OdometryConfig, OdometryError, run_odometry
+from pipelines.odometry.run import run_odometry_eval
 from pipelines.odometry.synthetic import synthetic_log_tables
 from storage import Lake
 
@@ -25,6 +26,16 @@ def _lake(tmp: Path, texture: float, drop: tuple[str, ...] = (), seconds: float 
                 df = df.filter(pl.col("camera") != "down")
             tx.write(name, "log1", df)
     return lake
+
+
+def _xy_err(lake: Lake) -> np.ndarray:
+    """Position error of the rate poses against ground truth at the same stamps, origins
+    matched at the first pose (what the evaluation's origin alignment does)."""
+    rate = lake.read("poses", "log1").filter(pl.col("kind") == "rate")
+    j = rate.join(lake.read("ground_truth", "log1"), on="t_ns", suffix="_gt")
+    e = j.select("x", "y", "z").to_numpy() - j.select("x_gt", "y_gt", "z_gt").to_numpy()
+    e[:, :2] -= e[0, :2]
+    return e
 
 
 @pytest.mark.slow
@@ -45,6 +56,16 @@ def test_run_odometry_writes_vo_and_poses(tmp_path: Path) -> None:
     assert abs(rate["x"][0]) < 1e-6 and abs(rate["y"][0]) < 1e-6
     vo = lake.read("vo", "log1")
     assert (vo.filter(pl.col("tracked"))["scale_est"] > 0).all()
+    # evaluation with evo against the log's ground truth: table in lake meta, plot written
+    ev = run_odometry_eval(tmp_path, tmp_path / "eval").logs[0]
+    meta = lake.read_meta("odometry_eval/log1")["metrics"]
+    assert set(meta) == {"poses", "vo_only", "dead_reckoning"}  # the synthetic log has no onboard
+    assert Path(ev.plot).stat().st_size > 10_000
+    assert meta["poses"]["depth_rmse_m"] < 0.05
+    assert meta["poses"]["ape_rmse_m"] < meta["dead_reckoning"]["ape_rmse_m"]
+    assert meta["poses"]["ape_rmse_m"] == pytest.approx(
+        float(np.sqrt(np.mean(np.sum(_xy_err(lake) ** 2, axis=1)))), rel=0.05
+    )
     # stored VO is reused unless forced
     again = run_odometry(tmp_path, config=OdometryConfig(solver="isam2"))
     assert again.logs[0].scale_source == "stored vo table"
