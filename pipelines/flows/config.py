@@ -11,8 +11,9 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
+from pipelines.configs import validate
 from pipelines.flows.errors import ConfigError
 
 __all__ = ["PipelineConfig", "Preset", "load_pipeline_config"]
@@ -23,21 +24,9 @@ Preset = Literal["tiny", "demo", "paper"]
 _RELABEL_DEFAULTS: dict[str, Any] = {"tau": 30, "seed": 0}
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
 def _build(stage: str, module: str, cls: str, fields: dict[str, Any]) -> Any:
     model = getattr(importlib.import_module(module), cls)
-    try:
-        return model.model_validate(fields)
-    except ValidationError as e:
-        err = e.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "(root)"
-        raise ConfigError(f"config [{stage}] field {loc!r}: {err['msg']}") from None
+    return validate(model, fields, f"config [{stage}]", ConfigError)
 
 
 class PipelineConfig(BaseModel):
@@ -88,9 +77,4 @@ def load_pipeline_config(
             raise ConfigError(f"{p}: invalid TOML: {e}") from None
     if preset is not None:
         data["preset"] = preset
-    try:
-        return PipelineConfig.model_validate(data)
-    except ValidationError as e:
-        err = e.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "(root)"
-        raise ConfigError(f"config field {loc!r}: {err['msg']}") from None
+    return validate(PipelineConfig, data, "config", ConfigError)

@@ -12,8 +12,9 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
+from pipelines.configs import deep_merge, validate
 from pipelines.train.errors import ConfigError
 
 __all__ = [
@@ -132,23 +133,11 @@ class TrainConfig(_Frozen):
 
     def with_overrides(self, **changes: Any) -> TrainConfig:
         """A copy with nested changes, e.g. ``with_overrides(model={'kind': 'gc'}, seed=3)``."""
-        return _validate(_merge(self.model_dump(), changes), "overrides")
-
-
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
+        return _validate(deep_merge(self.model_dump(), changes), "overrides")
 
 
 def _validate(d: dict[str, Any], source: str) -> TrainConfig:
-    try:
-        return TrainConfig.model_validate(d)
-    except ValidationError as e:
-        err = e.errors()[0]
-        field = ".".join(str(p) for p in err["loc"]) or "(root)"
-        raise ConfigError(f"{source}: field {field!r}: {err['msg']}") from None
+    return validate(TrainConfig, d, source, ConfigError)
 
 
 _PRESETS: dict[str, dict[str, Any]] = {
@@ -179,7 +168,7 @@ def preset(name: str, **overrides: Any) -> TrainConfig:
     """The named preset (tiny: ~1 min on a CPU, for tests; demo: minutes; paper: hours)."""
     if name not in _PRESETS:
         raise ConfigError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
-    return _validate(_merge({**_PRESETS[name], "preset": name}, overrides), f"preset {name}")
+    return _validate(deep_merge({**_PRESETS[name], "preset": name}, overrides), f"preset {name}")
 
 
 def load_config(path: str | Path | None = None, *, preset_name: str | None = None) -> TrainConfig:
@@ -197,7 +186,7 @@ def load_config(path: str | Path | None = None, *, preset_name: str | None = Non
     name = str(over.pop("preset", preset_name or "paper"))
     if name not in _PRESETS:
         raise ConfigError(f"{path}: field 'preset': unknown preset {name!r}")
-    return _validate(_merge({**_PRESETS[name], "preset": name}, over), str(path or name))
+    return _validate(deep_merge({**_PRESETS[name], "preset": name}, over), str(path or name))
 
 
 def config_hash(config: TrainConfig) -> str:

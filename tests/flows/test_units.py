@@ -80,10 +80,10 @@ def test_pipeline_config_errors_name_the_field(tmp_path: Path) -> None:
     p = tmp_path / "c.toml"
     p.write_text('preset = "tiny"\n[odometry]\nrate_hz = -1\n')
     cfg = load_pipeline_config(p)
-    with pytest.raises(ConfigError, match=r"\[odometry\] field 'rate_hz'"):
+    with pytest.raises(ConfigError, match=r"\[odometry\]: field 'rate_hz'"):
         cfg.odometry_config()
     p.write_text("[relabel]\ntau = 0\n")
-    with pytest.raises(ConfigError, match=r"\[relabel\] field 'tau'"):
+    with pytest.raises(ConfigError, match=r"\[relabel\]: field 'tau'"):
         load_pipeline_config(p).relabel_config()
     assert load_pipeline_config(None, preset="tiny").train_config().preset == "tiny"
 
