@@ -27,7 +27,16 @@ app = typer.Typer(
 console = Console()
 
 # Stage packages with a `cli.register(app)`, in data-flow order.
-STAGES: list[str] = ["sim", "ingest", "odometry", "relabel", "train", "closedloop", "flows", "report"]
+STAGES: list[str] = [
+    "sim",
+    "ingest",
+    "odometry",
+    "relabel",
+    "train",
+    "closedloop",
+    "flows",
+    "report",
+]
 
 
 @app.command()

@@ -67,6 +67,9 @@ def closed_loop(
     json_out: Annotated[
         Path | None, typer.Option("--json", help="also write the JSON here")
     ] = None,
+    goal_clip: Annotated[
+        float | None, typer.Option(help="gc: show the policy the goal at most this far, m")
+    ] = None,
 ) -> None:
     """Drive a policy through missions; one `closed_loop` row per episode and a JSON file."""
     from pipelines.closedloop.config import ClosedLoopConfig, validated
@@ -82,7 +85,7 @@ def closed_loop(
                 "world_seed": world_seed,
                 "missions": (mission_kind if missions else "goal"),
                 "mission": {"n_waypoints": waypoints, "goal_range_m": (goal_min, goal_max)},
-                "replay": {"pose_source": pose_source},
+                "replay": {"pose_source": pose_source}, "goal_clip_m": goal_clip,
             },
             "closed-loop options",
         )  # fmt: skip
@@ -132,12 +135,16 @@ def experiment_paper(
     out: Annotated[Path | None, typer.Option(help="folder for logs, runs, plots")] = None,
     seed: Annotated[int, typer.Option(help="seed of everything")] = 0,
     quick: Annotated[bool, typer.Option(help="toy scale (minutes), for tests")] = False,
+    scale: Annotated[
+        str, typer.Option(help="quick (minutes) | medium (~30 min on 2 cores) | paper (hours)")
+    ] = "paper",
 ) -> None:
-    """Phase 1 expert + BC, phase 2 exploration logs + relabel, phase 3 gc + evaluation."""
+    """Phase 1 expert + BC, phase 2 exploration logs + relabel, phase 3 gc + evaluation.
+    Phases whose data and training config are unchanged are reused from ``OUT/cache``."""
     from pipelines.closedloop.experiment import ExperimentConfig, run_experiment
 
     try:
-        cfg = ExperimentConfig.quick(seed) if quick else ExperimentConfig(seed=seed)
+        cfg = ExperimentConfig.scale("quick" if quick else scale, seed)
         s = run_experiment(lake, out_dir=out, config=cfg, log=console.print)
     except _errors() as e:
         _fail(str(e))

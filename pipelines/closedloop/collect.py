@@ -1,25 +1,37 @@
 """Phase-2 data collection: the behaviour policy with uncertainty-guided exploration swims in
 the simulator and writes MCAP logs (through the simulator's public ``simulate_log``).
 
-The simulator's CLI can call :func:`exploring_policy` for ``simulate-logs --policy RUN
---explore``; :func:`simulate_exploration_logs` is the whole collection as one function.
+The simulator's CLI calls :func:`simulate_exploration_logs` for ``simulate-logs --policy RUN
+--explore``. Exploration draws its branch (``ExplorationConfig.draw = "branch"``), so each
+logged ``/cmd/action`` carries the contract's source: ``exploration`` where the exploration
+action was taken, else ``policy`` (:func:`set_action_sources` writes them into the log, as the
+simulator's log writer stamps one source per run).
 """
 
 from __future__ import annotations
 
 import importlib
+import os
+import struct
 from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipelines.closedloop.config import ExplorationConfig
-from pipelines.closedloop.errors import SimulatorUnavailableError
+from pipelines.closedloop.errors import PolicyError, SimulatorUnavailableError
 from pipelines.closedloop.exploration import ExploringPolicy
 from pipelines.closedloop.policies import GoalFreePolicy, load_trained_policy
 from pipelines.policy import Policy
 
-__all__ = ["CollectConfig", "exploring_policy", "simulate_exploration_logs"]
+__all__ = [
+    "CollectConfig",
+    "exploring_policy",
+    "set_action_sources",
+    "simulate_exploration_logs",
+]
+
+ACTION_TOPIC = "/cmd/action"
 
 
 class CollectConfig(BaseModel):
@@ -33,8 +45,9 @@ class CollectConfig(BaseModel):
     first_run: int = Field(0, ge=0, description="run_index of the first log")
     world: str = "calm"
     explore: bool = True
-    exploration: ExplorationConfig = ExplorationConfig()
+    exploration: ExplorationConfig = ExplorationConfig(draw="branch")
     mc_samples: int | None = Field(None, ge=1)
+    torch_threads: int | None = Field(1, ge=1, description="torch threads of the policy")
 
 
 def exploring_policy(
@@ -43,15 +56,78 @@ def exploring_policy(
     *,
     control_hz: float = 6.0,
     mc_samples: int | None = None,
+    torch_threads: int | None = 1,
 ) -> ExploringPolicy:
-    """The behaviour (bc) policy of ``run_dir`` wrapped in the paper's exploration."""
+    """The behaviour (bc) policy of ``run_dir`` wrapped in the paper's exploration (drawing
+    its branch by default, so each step knows its source)."""
     base: Policy
     if isinstance(run_dir, (str, Path)):
         opts: dict[str, Any] = {} if mc_samples is None else {"n_samples": mc_samples}
-        base = GoalFreePolicy(load_trained_policy(run_dir, **opts))
+        base = GoalFreePolicy(load_trained_policy(run_dir, threads=torch_threads, **opts))
     else:
         base = run_dir
-    return ExploringPolicy(base, exploration or ExplorationConfig(), control_hz)
+    return ExploringPolicy(base, exploration or ExplorationConfig(draw="branch"), control_hz)
+
+
+def set_action_sources(path: str | Path, sources: list[str]) -> int:
+    """Rewrite the ``/cmd/action`` messages of MCAP log ``path`` (in file order) with
+    ``sources`` (one per message; the source is the message's last CDR field), every other
+    record copied as is; returns how many changed. Deterministic: same input, same bytes."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    p = Path(path)
+    tmp = p.with_name(p.name + ".sources.tmp")
+    changed = k = 0
+    with p.open("rb") as fin, tmp.open("wb") as fout:
+        reader = make_reader(fin)
+        header = reader.get_header()
+        w = Writer(fout, chunk_size=4 * 1024 * 1024, compression=CompressionType.ZSTD)
+        w.start(profile=header.profile, library=header.library)
+        schemas: dict[int, int] = {}
+        chans: dict[int, int] = {}
+        for schema, ch, msg in reader.iter_messages(log_time_order=False):
+            if ch.id not in chans:
+                sid = 0
+                if schema is not None:
+                    if schema.id not in schemas:
+                        schemas[schema.id] = w.register_schema(
+                            schema.name, schema.encoding, schema.data
+                        )
+                    sid = schemas[schema.id]
+                chans[ch.id] = w.register_channel(
+                    ch.topic, ch.message_encoding, sid, dict(ch.metadata)
+                )
+            data = msg.data
+            if ch.topic == ACTION_TOPIC:
+                if k >= len(sources):
+                    raise PolicyError(f"{p}: more {ACTION_TOPIC} messages than {len(sources)}")
+                data, did = _with_source(data, sources[k], p)
+                changed += did
+                k += 1
+            w.add_message(chans[ch.id], msg.log_time, data, msg.publish_time, msg.sequence)
+        for md in reader.iter_metadata():
+            w.add_metadata(md.name, dict(md.metadata))
+        for at in reader.iter_attachments():
+            w.add_attachment(at.create_time, at.log_time, at.name, at.media_type, at.data)
+        w.finish()  # type: ignore[no-untyped-call]
+    if k != len(sources):
+        tmp.unlink()
+        raise PolicyError(f"{p}: {k} {ACTION_TOPIC} messages for {len(sources)} sources")
+    os.replace(tmp, p)
+    return changed
+
+
+def _with_source(data: bytes, source: str, path: Path) -> tuple[bytes, int]:
+    """CDR bytes with the trailing string field replaced by ``source``."""
+    for old in ("policy", "exploration", "expert", "label"):
+        tail = struct.pack("<I", len(old) + 1) + old.encode() + b"\0"
+        if data.endswith(tail):
+            if old == source:
+                return data, 0
+            new = struct.pack("<I", len(source) + 1) + source.encode() + b"\0"
+            return data[: -len(tail)] + new, 1
+    raise PolicyError(f"{path}: an {ACTION_TOPIC} message does not end in a known source")
 
 
 def simulate_exploration_logs(
@@ -69,13 +145,18 @@ def simulate_exploration_logs(
     except ImportError as e:
         raise SimulatorUnavailableError(f"pipelines.sim is not available: {e}") from None
     hz = float(sim_config.control_hz) if sim_config is not None else 6.0
-    if config.explore:
-        policy: Policy = exploring_policy(
-            policy_run, config.exploration, control_hz=hz, mc_samples=config.mc_samples
-        )
+    if isinstance(policy_run, ExploringPolicy):  # already wrapped: drive it as it is
+        policy: Policy = policy_run
+    elif config.explore:
+        policy = exploring_policy(
+            policy_run, config.exploration, control_hz=hz, mc_samples=config.mc_samples,
+            torch_threads=config.torch_threads,
+        )  # fmt: skip
     elif isinstance(policy_run, (str, Path)):
         opts: dict[str, Any] = {} if config.mc_samples is None else {"n_samples": config.mc_samples}
-        policy = GoalFreePolicy(load_trained_policy(policy_run, **opts))
+        policy = GoalFreePolicy(
+            load_trained_policy(policy_run, threads=config.torch_threads, **opts)
+        )
     else:
         policy = policy_run
     w = world if world is not None else sim.World.from_preset(config.world, config.seed)
@@ -87,10 +168,11 @@ def simulate_exploration_logs(
             policy.reset(config.exploration.seed * 1_000_003 + run)
         elif callable(reset):
             reset()
-        paths.append(
-            sim.simulate_log(
-                out_dir, seed=config.seed, minutes=config.minutes, policy=policy,
-                config=sim_config, run_index=run, world=w,
-            )
+        path = sim.simulate_log(
+            out_dir, seed=config.seed, minutes=config.minutes, policy=policy,
+            config=sim_config, run_index=run, world=w,
         )  # fmt: skip
+        if isinstance(policy, ExploringPolicy) and policy.config.draw == "branch":
+            set_action_sources(path, [h.source for h in policy.history])
+        paths.append(path)
     return paths

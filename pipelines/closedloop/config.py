@@ -49,6 +49,11 @@ class ExplorationConfig(BaseModel):
     t_hi_s: float = Field(6.0, gt=0.0, description="longest hold of an exploration action")
     bandwidth_nats: float = Field(1.0, gt=0.0, description="B of the entropy gate, nats")
     seed: int = Field(0, ge=0)
+    #: ``mixture``: return the mixed distribution; ``branch``: with probability w return the
+    #: exploration action (one-hot), else the policy's distribution. Sampling the returned
+    #: distribution gives the same mixture either way; ``branch`` knows which was taken (the
+    #: logged action's source, 'exploration' or 'policy').
+    draw: Literal["mixture", "branch"] = "mixture"
 
     @field_validator("p_expl")
     @classmethod
@@ -155,6 +160,8 @@ class ClosedLoopConfig(BaseModel):
     replay: ReplayConfig = ReplayConfig()
     direct: DirectConfig = DirectConfig()
     mc_samples: int | None = Field(None, ge=1, description="override of a trained policy's")
+    #: gc only: the goal the policy sees is clipped to this range (m), its direction kept
+    goal_clip_m: float | None = Field(None, gt=0.0)
 
 
 def validated(model: type[M], data: dict[str, Any], source: str) -> M:

@@ -1,4 +1,5 @@
-"""The gymnasium environment shared by ``Reef`` and ``Replay``: a robot, a mission, a backend.
+"""The gymnasium environment shared by ``Reef`` and ``Replay``: a mission and a backend that
+moves the robot (the simulator's own step API in Reef, the simulator's kinematics in Replay).
 
 Observation: ``{"image": HxWx3 uint8 BGR front frame, "goal": (gx, gy) float32 metres in the
 planar body frame}`` (the active waypoint). Action: ``MultiDiscrete([7, 7])``, index ``i`` is
@@ -21,14 +22,15 @@ from gymnasium import spaces
 
 from pipelines.closedloop.config import EpisodeConfig, MissionConfig
 from pipelines.closedloop.missions import Bounds, Mission, random_goal_missions
-from pipelines.closedloop.robot import RobotParams, RobotState, step_robot
+from pipelines.sim.robot import RobotState
 
-__all__ = ["Backend", "NavEnv", "Observation", "goal_in_body", "mission_from"]
+__all__ = ["Backend", "NavEnv", "Observation", "StepOutcome", "goal_in_body", "mission_from"]
 
 
 def goal_in_body(state: RobotState, goal_xy: np.ndarray) -> np.ndarray:
     """World point -> planar body frame at the robot (x forward, y left), metres."""
-    dx, dy = float(goal_xy[0]) - state.x, float(goal_xy[1]) - state.y
+    dx = float(goal_xy[0]) - float(state.position[0])
+    dy = float(goal_xy[1]) - float(state.position[1])
     c, s = math.cos(state.yaw), math.sin(state.yaw)
     return np.array([c * dx + s * dy, -s * dx + c * dy])
 
@@ -43,18 +45,29 @@ class Observation:
     coral_down: float
 
 
+@dataclass(frozen=True)
+class StepOutcome:
+    """A backend's control period: the new true state (the simulator's ``RobotState``, world
+    metres, radians, ``t`` seconds since the start), whether the robot hit the terrain, and
+    whether it reached the world's edge."""
+
+    state: RobotState
+    collided: bool = False
+    left_world: bool = False
+
+
 class Backend(Protocol):
     """A world the environment drives the robot in (the simulator's, or a replayed log)."""
 
     bounds: Bounds
     image_shape: tuple[int, int, int]
-    params: RobotParams
+    control_hz: float
 
-    def start_state(self, mission: Mission) -> RobotState: ...
+    def reset(self, mission: Mission, seed: int) -> RobotState: ...
+
+    def step(self, yaw_class: int, pitch_class: int) -> StepOutcome: ...
 
     def observe(self, state: RobotState) -> Observation: ...
-
-    def collides(self, state: RobotState) -> bool: ...
 
 
 def mission_from(
@@ -101,6 +114,11 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             }
         )
         self.action_space = spaces.MultiDiscrete([7, 7])
+        if abs(backend.control_hz - self.config.control_hz) > 1e-9:
+            raise ValueError(
+                f"control_hz: the episode's {self.config.control_hz} differs from the "
+                f"backend's {backend.control_hz}"
+            )
         self.dt_s = 1.0 / self.config.control_hz
         self.mission: Mission | None = None
         self.state: RobotState | None = None
@@ -116,7 +134,7 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     def _distance(self) -> float:
         assert self.state is not None and self.mission is not None
         k = min(self.wp_index, len(self.mission.waypoints) - 1)
-        return float(np.hypot(*(self.mission.waypoints[k] - self.state.xy)))
+        return float(np.hypot(*(self.mission.waypoints[k] - self.state.position[:2])))
 
     def _advance_waypoints(self) -> int:
         """Mark every waypoint within reach as reached (in order); returns how many now."""
@@ -132,9 +150,10 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     def _info(self, coral: float, collision: bool, reason: str | None) -> dict[str, Any]:
         assert self.state is not None and self.mission is not None
         s = self.state
+        x, y, z = (float(v) for v in s.position)
         return {
-            "t_s": s.t_s,
-            "pose": (s.x, s.y, s.z, s.yaw, s.pitch),
+            "t_s": float(s.t),
+            "pose": (x, y, z, float(s.yaw), float(s.pitch)),
             "coral_visible": coral,
             "coral_front": self._coral[0],
             "coral_down": self._coral[1],
@@ -171,7 +190,8 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             s = int(self.np_random.integers(2**31 - 1))
             mission = random_goal_missions(1, self.backend.bounds, self.mission_config, s)[0]
         self.mission = mission
-        self.state = self.backend.start_state(mission)
+        sim_seed = int(seed) if seed is not None else int(self.np_random.integers(2**31 - 1))
+        self.state = self.backend.reset(mission, sim_seed)
         self.wp_index = 0
         self.out_of_support = 0
         self.time_limit_s = (
@@ -193,9 +213,11 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if a.shape != (2,) or not self.action_space.contains(a):
             raise ValueError(f"action must be two indices in 0..6 (class + 3), got {action!r}")
         yaw_c, pitch_c = int(a[0]) - 3, int(a[1]) - 3
-        self.state = step_robot(self.state, yaw_c, pitch_c, self.dt_s, self.backend.params)
-        collision = self.backend.collides(self.state)
-        inside = self.backend.bounds.shrink(self.config.edge_margin_m).contains(self.state.xy)[0]
+        out = self.backend.step(yaw_c, pitch_c)
+        self.state = out.state
+        collision = out.collided
+        inner = self.backend.bounds.shrink(self.config.edge_margin_m)
+        inside = not out.left_world and bool(inner.contains(self.state.position[:2])[0])
         ok, coral = self._look() if inside and not collision else (True, 0.0)
         if inside and not collision:
             self._advance_waypoints()
@@ -210,7 +232,7 @@ class NavEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             truncated, reason = True, "out_of_support"
         elif self.wp_index >= len(self.mission.waypoints):
             terminated, reason = True, "reached"
-        elif self.state.t_s >= self.time_limit_s - 1e-9:
+        elif self.state.t >= self.time_limit_s - 1e-9:
             truncated, reason = True, "time_limit"
         reward = coral if np.isfinite(coral) else 0.0
         return self._obs(), reward, terminated, truncated, self._info(coral, collision, reason)

@@ -34,7 +34,12 @@ from pipelines.closedloop.missions import (
     random_missions,
     splice_missions,
 )
-from pipelines.closedloop.policies import DirectPolicy, GoalFreePolicy, load_trained_policy
+from pipelines.closedloop.policies import (
+    DirectPolicy,
+    GoalClipPolicy,
+    GoalFreePolicy,
+    load_trained_policy,
+)
 from pipelines.policy import Policy
 from storage import Lake
 
@@ -68,7 +73,9 @@ def make_policy(name: str, run_dir: str | Path | None, config: ClosedLoopConfig)
     if config.mc_samples is not None:
         opts["n_samples"] = config.mc_samples
     p = load_trained_policy(run_dir, **opts)
-    return GoalFreePolicy(p) if name == "bc" else p
+    if name == "bc":
+        return GoalFreePolicy(p)
+    return p if config.goal_clip_m is None else GoalClipPolicy(p, config.goal_clip_m)
 
 
 def _world_seed(lake: Lake, config: ClosedLoopConfig) -> tuple[str, int]:

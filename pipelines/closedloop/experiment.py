@@ -12,6 +12,7 @@ a JSON report go to ``out_dir``.
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import json
 import time
@@ -32,12 +33,18 @@ from pipelines.closedloop.config import (
 )
 from pipelines.closedloop.diversity import summarise_diversity
 from pipelines.closedloop.episode import run_episode
-from pipelines.closedloop.errors import ClosedLoopError, ExperimentError
+from pipelines.closedloop.errors import ClosedLoopError, ConfigError, ExperimentError
 from pipelines.closedloop.evaluate import compare, make_env, make_policy, run_closed_loop
 from pipelines.closedloop.lake_io import log_collisions, read_diversity_inputs, read_trajectories
 from pipelines.closedloop.missions import splice_missions
 
-__all__ = ["ExperimentConfig", "ExperimentSummary", "run_experiment"]
+__all__ = ["SCALES", "ExperimentConfig", "ExperimentSummary", "run_experiment"]
+
+#: fields that only change the evaluation: a cached phase (data, training) survives them
+_EVAL_FIELDS = frozenset(
+    {"trials", "mission_trials", "n_waypoints", "goal_range_m", "spacing_m",
+     "agreement_trials", "episode", "gc_goal_clip_m", "gc_tau", "gc_train_overrides"}
+)  # fmt: skip
 
 
 class ExperimentConfig(BaseModel):
@@ -52,8 +59,15 @@ class ExperimentConfig(BaseModel):
     expert_minutes: float = Field(5.0, gt=0)
     explore_logs: int = Field(10, ge=2)
     explore_minutes: float = Field(5.0, gt=0)
+    plain_logs: int | None = Field(None, ge=1, description="BC logs without exploration")
     train_preset: str = "demo"
-    tau: int = Field(30, ge=1)
+    #: nested overrides of the training preset, e.g. {"data": {"image_height": 48}}
+    train_overrides: dict[str, Any] = Field(default_factory=dict)
+    tau: int = Field(30, ge=1, description="relabel: max goal offset, control steps")
+    #: gc training's max goal offset (steps) for its per-epoch hindsight goals; None: tau
+    gc_tau: int | None = Field(None, ge=1)
+    #: overrides of the gc training only (after ``train_overrides``)
+    gc_train_overrides: dict[str, Any] = Field(default_factory=dict)
     trials: int = Field(30, ge=1)
     mission_trials: int = Field(10, ge=1)
     n_waypoints: int = Field(10, ge=1)
@@ -63,6 +77,8 @@ class ExperimentConfig(BaseModel):
     mc_samples: int | None = Field(None, ge=1)
     agreement_trials: int = Field(3, ge=0)
     episode: EpisodeConfig = EpisodeConfig()
+    #: also evaluate gc shown goals clipped to this range (m; None: only the raw goal)
+    gc_goal_clip_m: float | None = Field(None, gt=0)
 
     @classmethod
     def quick(cls, seed: int = 0) -> ExperimentConfig:
@@ -73,6 +89,54 @@ class ExperimentConfig(BaseModel):
             n_waypoints=3, goal_range_m=(4.0, 7.0), spacing_m=3.0, mc_samples=4,
             agreement_trials=1, episode=EpisodeConfig(time_slack=1.5, time_margin_s=5.0),
         )  # fmt: skip
+
+    @classmethod
+    def medium(cls, seed: int = 0) -> ExperimentConfig:
+        """About 30 minutes on a shared 2-core machine: 16 simulated minutes of expert logs,
+        16 of exploration (8 of plain BC for contrast), a small ResNet (width 16) on 48x64
+        images for 8 epochs, gc trained on hindsight goals up to 90 steps (15 s) ahead from
+        every sample (``quality_ok`` flags an absolute pose sigma over 1 m, most of a 4-minute
+        log, while a goal needs only the pose relative to 15 s earlier), the
+        paper's 30 start/goal pairs (15-30 m) and 6 spliced 10-waypoint missions; gc is
+        evaluated on the raw goal and on the goal clipped to 4 m."""
+        net = {"threads": 1, "model": {"width": 16, "hidden": 64},
+               "data": {"image_height": 48, "image_width": 64},
+               "optim": {"epochs": 8, "batch_size": 32}, "eval": {"mc_samples": 8}}  # fmt: skip
+        return cls(
+            seed=seed, camera_wh=(96, 72), expert_logs=4, expert_minutes=4.0, explore_logs=4,
+            explore_minutes=4.0, plain_logs=2, train_preset="demo", train_overrides=net,
+            trials=30, mission_trials=6, n_waypoints=10, goal_range_m=(15.0, 30.0),
+            spacing_m=6.0, mc_samples=8, agreement_trials=3,
+            episode=EpisodeConfig(time_slack=2.0, time_margin_s=20.0), gc_tau=90,
+            gc_train_overrides={"data": {"require_quality_ok": False}}, gc_goal_clip_m=4.0,
+        )  # fmt: skip
+
+    @classmethod
+    def scale(cls, name: str, seed: int = 0) -> ExperimentConfig:
+        """The preset of :data:`SCALES` called ``name``."""
+        if name not in SCALES:
+            raise ConfigError(f"field 'scale': unknown scale {name!r}; one of {', '.join(SCALES)}")
+        return SCALES[name](seed)
+
+    def phase_key(self) -> str:
+        """Hash of the fields that fix the data and the bc policy (not the eval)."""
+        d = self.model_dump(mode="json", exclude=set(_EVAL_FIELDS))
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+    def gc_key(self) -> str:
+        """:meth:`phase_key` with the gc training's own fields."""
+        if self.gc_tau is None and not self.gc_train_overrides:
+            return self.phase_key()
+        over = json.dumps(self.gc_train_overrides, sort_keys=True)
+        blob = f"{self.phase_key()}|gc_tau={self.gc_tau}|{over}".encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+SCALES: dict[str, Callable[[int], ExperimentConfig]] = {
+    "quick": ExperimentConfig.quick,
+    "medium": ExperimentConfig.medium,
+    "paper": lambda seed: ExperimentConfig(seed=seed),
+}
 
 
 @dataclass
@@ -126,12 +190,38 @@ def _process(st: dict[str, Any], logs: list[Path], lake: Path, cfg: ExperimentCo
     _call(f"relabel of {lake}", st["run_relabel"], lake, config=rc)
 
 
-def _diversity(lake: Path, horizon: int) -> dict[str, float]:
+def _diversity(lake: Path, horizon: int, minutes_per_log: float) -> dict[str, float]:
     d = summarise_diversity(**read_diversity_inputs(lake, horizon))
     col = log_collisions(lake)
     d["collisions"] = float(sum(col.values()))
     d["logs"] = float(len(col))
+    d["collisions_per_minute"] = d["collisions"] / max(len(col) * minutes_per_log, 1e-9)
     return d
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _cached(
+    out: Path, name: str, key: str, fn: Callable[[], dict[str, Any]], log: Callable[[str], Any]
+) -> dict[str, Any]:
+    """``fn()``, or its result stored under ``out/cache/name.json`` by an earlier run of the
+    same phase key (a rerun after changing only the evaluation does not redo the data)."""
+    f = out / "cache" / f"{name}.json"
+    if f.exists():
+        doc = json.loads(f.read_text())
+        if doc.get("key") == key:
+            log(f"{name}: reusing {f}")
+            value: dict[str, Any] = doc["value"]
+            return value
+    value = fn()
+    f.parent.mkdir(parents=True, exist_ok=True)
+    f.write_text(json.dumps({"key": key, "value": value}, indent=1, default=float))
+    return value
 
 
 def run_experiment(
@@ -153,50 +243,80 @@ def run_experiment(
     world = sim.World.from_preset(config.world, config.seed)
     secs: dict[str, float] = {}
 
+    key = config.phase_key()
+
+    def train_cfg(kind: str, **extra: Any) -> Any:
+        over = _merge(dict(config.train_overrides), {"model": {"kind": kind}, **extra})
+        if kind == "gc":
+            over = _merge(over, config.gc_train_overrides)
+        return st["preset"](config.train_preset, seed=config.seed, **over)
+
     # ---- phase 1: expert logs, behaviour cloning
-    t0 = time.perf_counter()
-    lake_expert = out / "lake_expert"
-    expert_logs = [
-        _call("expert simulation", sim.simulate_log, out / "logs" / "expert", seed=config.seed,
-              minutes=config.expert_minutes, config=sim_cfg, run_index=i, world=world)
-        for i in range(config.expert_logs)
-    ]  # fmt: skip
-    _process(st, expert_logs, lake_expert, config)
-    bc_cfg = st["preset"](config.train_preset, seed=config.seed, model={"kind": "bc"})
-    bc = _call("bc training", st["run_train"], lake_expert, out_dir=out / "runs", config=bc_cfg)
-    secs["phase1"] = time.perf_counter() - t0
-    log(f"phase 1: {len(expert_logs)} expert logs, bc {bc.run_id} val yaw {bc.val_acc_yaw:.2f}")
+    def phase1() -> dict[str, Any]:
+        t0 = time.perf_counter()
+        logs = [
+            _call("expert simulation", sim.simulate_log, out / "logs" / "expert", seed=config.seed,
+                  minutes=config.expert_minutes, config=sim_cfg, run_index=i, world=world)
+            for i in range(config.expert_logs)
+        ]  # fmt: skip
+        t_sim = time.perf_counter() - t0
+        _process(st, logs, out / "lake_expert", config)
+        t_proc = time.perf_counter() - t0 - t_sim
+        bc = _call("bc training", st["run_train"], out / "lake_expert", out_dir=out / "runs",
+                   config=train_cfg("bc"))  # fmt: skip
+        return {"run_dir": str(bc.run_dir), "run_id": bc.run_id, "val_yaw": bc.val_acc_yaw,
+                "val_pitch": bc.val_acc_pitch, "seconds": {"simulate": t_sim,
+                "process": t_proc, "train": time.perf_counter() - t0 - t_sim - t_proc}}  # fmt: skip
+
+    bc = _cached(out, "phase1", key, phase1, log)
+    secs["phase1"] = float(sum(bc["seconds"].values()))
+    log(f"phase 1: bc {bc['run_id']} val yaw {bc['val_yaw']:.2f}, {bc['seconds']}")
 
     # ---- phase 2: BC with and without exploration
-    t0 = time.perf_counter()
-    collect = CollectConfig(
-        seed=config.seed, minutes=config.explore_minutes, n_logs=config.explore_logs,
-        first_run=100, world=config.world, exploration=config.exploration,
-        mc_samples=config.mc_samples,
-    )  # fmt: skip
-    explore_logs = simulate_exploration_logs(
-        out / "logs" / "explore", bc.run_dir, config=collect, sim_config=sim_cfg, world=world
-    )
-    plain = collect.model_copy(update={"explore": False})
-    plain_logs = simulate_exploration_logs(
-        out / "logs" / "bc_plain", bc.run_dir, config=plain, sim_config=sim_cfg, world=world
-    )
-    _process(st, explore_logs, lake, config)
-    lake_plain = out / "lake_bc_plain"
-    _process(st, plain_logs, lake_plain, config)
-    diversity = {
-        "exploration": _diversity(lake, config.tau),
-        "bc_plain": _diversity(lake_plain, config.tau),
-    }
-    secs["phase2"] = time.perf_counter() - t0
-    log(f"phase 2: diversity {json.dumps(diversity)}")
+    def phase2() -> dict[str, Any]:
+        t0 = time.perf_counter()
+        collect = CollectConfig(
+            seed=config.seed, minutes=config.explore_minutes, n_logs=config.explore_logs,
+            first_run=100, world=config.world, exploration=config.exploration,
+            mc_samples=config.mc_samples,
+        )  # fmt: skip
+        explore_logs = simulate_exploration_logs(
+            out / "logs" / "explore", bc["run_dir"], config=collect, sim_config=sim_cfg,
+            world=world,
+        )  # fmt: skip
+        plain = collect.model_copy(
+            update={"explore": False, "n_logs": config.plain_logs or config.explore_logs}
+        )
+        plain_logs = simulate_exploration_logs(
+            out / "logs" / "bc_plain", bc["run_dir"], config=plain, sim_config=sim_cfg,
+            world=world,
+        )  # fmt: skip
+        t_sim = time.perf_counter() - t0
+        _process(st, explore_logs, lake, config)
+        _process(st, plain_logs, out / "lake_bc_plain", config)
+        div = {
+            "exploration": _diversity(lake, config.tau, config.explore_minutes),
+            "bc_plain": _diversity(out / "lake_bc_plain", config.tau, config.explore_minutes),
+        }
+        return {"diversity": div, "seconds": {"simulate": t_sim,
+                "process": time.perf_counter() - t0 - t_sim}}  # fmt: skip
+
+    p2 = _cached(out, "phase2", key, phase2, log)
+    diversity = p2["diversity"]
+    secs["phase2"] = float(sum(p2["seconds"].values()))
+    log(f"phase 2: {p2['seconds']}, diversity {json.dumps(diversity)}")
 
     # ---- phase 3: goal-conditioned policy, closed-loop evaluation
-    t0 = time.perf_counter()
-    gc_cfg = st["preset"](config.train_preset, seed=config.seed, model={"kind": "gc"},
-                          data={"tau": config.tau})  # fmt: skip
-    gc = _call("gc training", st["run_train"], lake, out_dir=out / "runs", config=gc_cfg)
-    secs["train_gc"] = time.perf_counter() - t0
+    def train_gc() -> dict[str, Any]:
+        t0 = time.perf_counter()
+        gc = _call("gc training", st["run_train"], lake, out_dir=out / "runs",
+                   config=train_cfg("gc", data={"tau": config.gc_tau or config.tau}))  # fmt: skip
+        return {"run_dir": str(gc.run_dir), "run_id": gc.run_id, "val_yaw": gc.val_acc_yaw,
+                "val_pitch": gc.val_acc_pitch, "seconds": time.perf_counter() - t0}  # fmt: skip
+
+    gc = _cached(out, "train_gc", config.gc_key(), train_gc, log)
+    secs["train_gc"] = float(gc["seconds"])
+    log(f"phase 3: gc {gc['run_id']} val yaw {gc['val_yaw']:.2f} in {gc['seconds']:.0f} s")
     ep = config.episode
     base = ClosedLoopConfig(
         trials=config.trials, seed=config.seed, env="reef", missions="goal", world=config.world,
@@ -205,13 +325,27 @@ def run_experiment(
     )  # fmt: skip
     t0 = time.perf_counter()
     res = {
-        "gc": run_closed_loop(lake, policy="gc", run_dir=gc.run_dir, config=base,
+        "gc": run_closed_loop(lake, policy="gc", run_dir=gc["run_dir"], config=base,
                               json_path=out / "closed_loop_gc.json"),
         "direct": run_closed_loop(lake, policy="direct", config=base,
                                   json_path=out / "closed_loop_direct.json"),
     }  # fmt: skip
+    clip = config.gc_goal_clip_m
+    if clip is not None:
+        res["gc_clip"] = run_closed_loop(
+            lake, policy="gc", run_dir=gc["run_dir"], json_path=out / "closed_loop_gc_clip.json",
+            config=base.model_copy(update={"goal_clip_m": clip}),
+        )  # fmt: skip
     comparison = compare(list(res["gc"].results), list(res["direct"].results), seed=config.seed)
+    if clip is not None:
+        comparison = {
+            **comparison,
+            **{f"clip_{k}": v for k, v in compare(
+                list(res["gc_clip"].results), list(res["direct"].results), seed=config.seed
+            ).items()},
+        }  # fmt: skip
     secs["eval_pairs"] = time.perf_counter() - t0
+    log(f"pairs: {secs['eval_pairs']:.0f} s, gc/direct coral {comparison['coral_ratio']}")
     # spliced waypoint missions along the exploration trajectories (sim world frame)
     t0 = time.perf_counter()
     mcfg = MissionConfig(n_waypoints=config.n_waypoints, spacing_m=config.spacing_m, margin_m=3.0)
@@ -222,39 +356,56 @@ def run_experiment(
     )
     mission_cfg = base.model_copy(update={"missions": "spliced", "mission": mcfg,
                                           "trials": config.mission_trials})  # fmt: skip
-    res["gc_missions"] = run_closed_loop(lake, policy="gc", run_dir=gc.run_dir, config=mission_cfg,
+    res["gc_missions"] = run_closed_loop(lake, policy="gc", run_dir=gc["run_dir"], config=mission_cfg,
                                          missions=missions, json_path=out / "missions_gc.json")  # fmt: skip
     res["direct_missions"] = run_closed_loop(lake, policy="direct", config=mission_cfg,
                                              missions=missions, json_path=out / "missions_direct.json")  # fmt: skip
+    if clip is not None:
+        res["gc_clip_missions"] = run_closed_loop(
+            lake, policy="gc", run_dir=gc["run_dir"], missions=missions,
+            config=mission_cfg.model_copy(update={"goal_clip_m": clip}),
+            json_path=out / "missions_gc_clip.json",
+        )  # fmt: skip
     secs["eval_missions"] = time.perf_counter() - t0
     # Replay vs Reef: same policy, same start, from logged poses of an exploration log
     t0 = time.perf_counter()
-    agreement = _agreement(lake, gc.run_dir, base, trajs, config)
+    log(f"missions: {secs['eval_missions']:.0f} s")
+    agreement = _agreement(lake, Path(gc["run_dir"]), base, trajs, config)
     secs["agreement"] = time.perf_counter() - t0
 
     from pipelines.closedloop import plots
 
-    by = {"gc": list(res["gc"].results), "direct": list(res["direct"].results)}
+    by: dict[str, list[Any]] = {
+        k: list(res[k].results) for k in ("gc", "gc_clip", "direct") if k in res
+    }
     figs = [
         plots.plot_coral_cumulative(by, out / "coral_cumulative.png"),
         plots.plot_trajectories(world, by, out / "trajectories.png"),
         plots.plot_mission(world, trajs, missions[0], res["gc_missions"].results[0],
                            out / "mission.png"),
     ]  # fmt: skip
+    if "gc_clip_missions" in res:
+        figs.append(plots.plot_mission(world, trajs, missions[0],
+                                       res["gc_clip_missions"].results[0],
+                                       out / "mission_gc_clip.png"))  # fmt: skip
     aggregates = {f"{k} ({v.eval_id})": v.aggregate for k, v in res.items()}
     report = out / "report.json"
     doc = {
         "config": config.model_dump(mode="json"),
-        "runs": {"bc": str(bc.run_dir), "gc": str(gc.run_dir)},
-        "bc_val": {"yaw": bc.val_acc_yaw, "pitch": bc.val_acc_pitch},
-        "gc_val": {"yaw": gc.val_acc_yaw, "pitch": gc.val_acc_pitch},
+        "runs": {"bc": bc["run_dir"], "gc": gc["run_dir"]},
+        "bc_val": {"yaw": bc["val_yaw"], "pitch": bc["val_pitch"]},
+        "gc_val": {"yaw": gc["val_yaw"], "pitch": gc["val_pitch"]},
+        "phase_seconds": {"phase1": bc["seconds"], "phase2": p2["seconds"]},
         "aggregates": aggregates, "comparison_gc_vs_direct": comparison,
         "diversity": diversity, "agreement": agreement, "seconds": secs,
         "eval_ids": {k: v.eval_id for k, v in res.items()},
     }  # fmt: skip
     report.write_text(json.dumps(doc, indent=1, sort_keys=True, default=float))
+    from pipelines.closedloop.report_md import experiment_markdown
+
+    (out / "experiment.md").write_text(experiment_markdown(json.loads(report.read_text())))
     return ExperimentSummary(
-        lake, out, {"bc": str(bc.run_dir), "gc": str(gc.run_dir)}, aggregates, comparison,
+        lake, out, {"bc": bc["run_dir"], "gc": gc["run_dir"]}, aggregates, comparison,
         diversity, agreement, report, figs, secs,
     )  # fmt: skip
 

@@ -56,13 +56,16 @@ class ExplorationStep:
     entropy_nats: float
     weight: float
     resampled: bool
+    source: str = "policy"
 
 
 class ExploringPolicy:
     """A policy whose yaw distribution is mixed with a held exploration action.
 
     Pitch passes through unchanged (the paper explores yaw). ``reset(seed)`` restarts time
-    and the seeded generator; the same seed and inputs give the same outputs.
+    and the seeded generator; the same seed and inputs give the same outputs. With
+    ``config.draw == "branch"`` each step says whether the exploration action was taken
+    (:attr:`last_source`, and ``source`` in :attr:`history`).
     """
 
     def __init__(self, policy: Policy, config: ExplorationConfig, control_hz: float) -> None:
@@ -99,7 +102,18 @@ class ExploringPolicy:
             self._resample()
         h = entropy(yaw)
         w = gate_weight(h, self.config.bandwidth_nats)
-        f_hat = mix(yaw, one_hot(self._cls), w)
-        self.history.append(ExplorationStep(self._t, self._cls, h, w, resampled))
+        source = "policy"
+        if self.config.draw == "branch":
+            explore = bool(self._rng.random() < w)
+            f_hat = one_hot(self._cls) if explore else _dist(yaw, "yaw_probs")
+            source = "exploration" if explore else "policy"
+        else:
+            f_hat = mix(yaw, one_hot(self._cls), w)
+        self.history.append(ExplorationStep(self._t, self._cls, h, w, resampled, source))
         self._t += self.dt_s
         return f_hat, _dist(pitch, "pitch_probs")
+
+    @property
+    def last_source(self) -> str:
+        """The action source of the last step: 'exploration' or 'policy'."""
+        return self.history[-1].source if self.history else "policy"

@@ -18,7 +18,7 @@ from pipelines.closedloop.missions import Mission, Trajectory  # noqa: E402
 
 __all__ = ["plot_coral_cumulative", "plot_mission", "plot_trajectories"]
 
-_COLOURS = {"gc": "tab:purple", "direct": "tab:orange", "bc": "tab:green"}
+_COLOURS = {"gc": "tab:purple", "direct": "tab:orange", "bc": "tab:green", "gc_clip": "tab:blue"}
 
 
 def _cumulative(r: EpisodeResult, grid: np.ndarray) -> np.ndarray:
@@ -83,7 +83,7 @@ def plot_trajectories(
     ax.set_xlim(max(0, lo[0]), min(world.size, hi[0]))
     ax.set_ylim(max(0, lo[1]), min(world.size, hi[1]))
     ax.legend(loc="upper right")
-    ax.set_title("Sample trajectories: goal-conditioned vs direct")
+    ax.set_title("Sample trajectories: " + " vs ".join(results))
     fig.tight_layout()
     out = Path(path)
     fig.savefig(out)

@@ -18,7 +18,13 @@ from pipelines.closedloop.config import DirectConfig
 from pipelines.closedloop.errors import PolicyError
 from pipelines.policy import Policy, one_hot
 
-__all__ = ["DirectPolicy", "GoalFreePolicy", "direct_yaw_class", "load_trained_policy"]
+__all__ = [
+    "DirectPolicy",
+    "GoalClipPolicy",
+    "GoalFreePolicy",
+    "direct_yaw_class",
+    "load_trained_policy",
+]
 
 
 def direct_yaw_class(goal: np.ndarray | None, gain_per_rad: float) -> int:
@@ -58,8 +64,35 @@ class GoalFreePolicy:
             reset()
 
 
-def load_trained_policy(run_dir: str | Path, **options: Any) -> Policy:
-    """A trained policy from a run directory, through the train stage's ``load_policy``.
+class GoalClipPolicy:
+    """Shows the wrapped (gc) policy the goal at most ``max_range_m`` away, its direction kept:
+    hindsight goals lie at most ``tau`` control steps ahead, so a farther goal is outside
+    what the policy was trained on."""
+
+    def __init__(self, policy: Policy, max_range_m: float) -> None:
+        if max_range_m <= 0:
+            raise PolicyError(f"goal clip range must be positive, got {max_range_m}")
+        self.policy = policy
+        self.max_range_m = float(max_range_m)
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        if goal is not None:
+            g = np.asarray(goal, dtype=np.float64)
+            r = float(np.hypot(g[0], g[1]))
+            if r > self.max_range_m:
+                goal = g * (self.max_range_m / r)
+        return self.policy.predict(image, goal)
+
+    def reset(self) -> None:
+        reset = getattr(self.policy, "reset", None)
+        if callable(reset):
+            reset()
+
+
+def load_trained_policy(run_dir: str | Path, *, threads: int | None = 1, **options: Any) -> Policy:
+    """A trained policy from a run directory, through the train stage's ``load_policy``;
+    ``threads`` sets torch's intra-op threads (1: a one-image forward pass is fastest on one
+    thread, and on a shared machine several times faster than on two; None: leave it).
 
     Imported lazily: closed-loop evaluation meets training only through its run directory.
     """
@@ -73,6 +106,8 @@ def load_trained_policy(run_dir: str | Path, **options: Any) -> Policy:
             load = importlib.import_module("pipelines.train.policy").load_policy
     except (ImportError, AttributeError) as e:
         raise PolicyError(f"pipelines.train provides no load_policy ({e})") from None
+    if threads is not None:
+        importlib.import_module("torch").set_num_threads(int(threads))
     try:
         policy = load(path, **options)
     except Exception as e:  # translate the foreign error at the boundary

@@ -1,62 +1,51 @@
-"""The ``Reef`` backend: the simulator's world (``pipelines.sim``), rendered.
+"""The ``Reef`` backend: the simulator's world, driven through the simulator's own step API.
 
-The front image is rendered by the simulator's ray caster; the coral visible is the coral
-fraction of the front and down views by the world's ray casting (``World.coral_fraction`` on
-every ``coral_stride``-th pixel), as the paper measured it; ``Replay`` uses the same estimator.
+Every control period is one ``pipelines.sim.SimEnv.step``: the simulator's motion model (its
+water current, its substeps), its collision detection (``StepResult.collided``; a terrain
+contact ends the episode, an edge contact is leaving the world) and its front image, rendered
+with pixel noise and JPEG-compressed exactly as a log holds it. The coral visible is the coral
+fraction of the front and down views at the true pose (``World.coral_fraction`` on every
+``coral_stride``-th pixel), as the paper measured it; ``Replay`` uses the same estimator.
 """
 
 from __future__ import annotations
 
 import functools
 import importlib
-import math
+import json
 from typing import Any
 
 import numpy as np
 
 from pipelines.closedloop.config import EpisodeConfig, MissionConfig
-from pipelines.closedloop.env import NavEnv, Observation, mission_from
+from pipelines.closedloop.env import NavEnv, Observation, StepOutcome, mission_from
 from pipelines.closedloop.errors import SimulatorUnavailableError
 from pipelines.closedloop.missions import Bounds, Mission
-from pipelines.closedloop.robot import RobotParams, RobotState, rotation_wb
 
-__all__ = ["ReefBackend", "ReefEnv", "load_world", "robot_params_from_sim"]
+__all__ = ["ReefBackend", "ReefEnv", "load_world", "reef_sim_config"]
 
 
 def _sim() -> Any:
     try:
-        config = importlib.import_module("pipelines.sim.config")
-        render = importlib.import_module("pipelines.sim.render")
-        world = importlib.import_module("pipelines.sim.world")
-        PinholeCamera = importlib.import_module("pipelines.sim.camera").PinholeCamera
+        return importlib.import_module("pipelines.sim")
     except ImportError as e:  # pragma: no cover - depends on the sim package being present
         raise SimulatorUnavailableError(f"pipelines.sim is not available: {e}") from None
-    return config, render, world, PinholeCamera
 
 
 @functools.lru_cache(maxsize=4)
 def load_world(preset: str, seed: int, overrides_json: str = "{}") -> Any:
     """The simulator's world of ``preset`` and ``seed`` (cached: building one takes seconds)."""
-    import json
-
-    _, _, world, _ = _sim()
-    return world.World.from_preset(preset, seed, **json.loads(overrides_json))
+    return _sim().World.from_preset(preset, seed, **json.loads(overrides_json))
 
 
-def robot_params_from_sim(
-    sim_config: Any = None, current_xy: tuple[float, float] = (0.0, 0.0)
-) -> RobotParams:
-    """:class:`RobotParams` from the simulator's ``SimConfig`` (its defaults when None)."""
-    config, _, _, _ = _sim()
-    rc = (sim_config or config.SimConfig()).robot
-    return RobotParams(
-        thrust_mps=rc.thrust_mps,
-        yaw_rate_per_class=math.radians(rc.yaw_rate_per_class_deg),
-        pitch_per_class=math.radians(rc.pitch_per_class_deg),
-        yaw_tau_s=rc.yaw_tau_s,
-        pitch_tau_s=rc.pitch_tau_s,
-        min_depth_m=rc.min_depth_m,
-        current_xy=current_xy,
+def reef_sim_config(
+    sim_config: Any = None, *, control_hz: float = 6.0, render_front: bool = True
+) -> Any:
+    """The ``SimConfig`` a Reef episode runs: ``sim_config`` (or the simulator's defaults) at
+    the episode's control rate, without the down camera's images (nothing looks at them)."""
+    cfg = sim_config if sim_config is not None else _sim().SimConfig()
+    return cfg.model_copy(
+        update={"control_hz": control_hz, "render_down": False, "render_front": render_front}
     )
 
 
@@ -68,57 +57,61 @@ class ReefBackend:
         world: Any,
         *,
         sim_config: Any = None,
+        control_hz: float = 6.0,
         render_images: bool = True,
         start_altitude_m: float = 1.5,
         coral_stride: int = 8,
-        image_noise_seed: int | None = None,
     ) -> None:
-        config, render, _, camera = _sim()
+        sim = _sim()
         self.world = world
-        self.sim_config = sim_config or config.SimConfig()
+        self.sim_config = reef_sim_config(
+            sim_config, control_hz=control_hz, render_front=render_images
+        )
+        self.control_hz = float(control_hz)
+        self.sim = sim.SimEnv(world, self.sim_config)
         self.render_images = render_images
         self.start_altitude_m = start_altitude_m
         self.coral_stride = coral_stride
-        self._render = render.render
-        self.front = camera.make("front", self.sim_config.front)
         self.bounds = Bounds(0.0, float(world.size), 0.0, float(world.size))
         fc = self.sim_config.front
         self.image_shape = (int(fc.height), int(fc.width), 3)
-        self.params = robot_params_from_sim(self.sim_config)
-        self.radius_m = float(self.sim_config.robot.radius_m)
         self._blank = np.zeros(self.image_shape, np.uint8)
+        self._front: np.ndarray | None = None
 
-    def start_state(self, mission: Mission) -> RobotState:
-        """The mission's start at ``start_z`` or ``start_altitude_m`` above the highest terrain
-        within 1.5 m (so a start is never inside a coral head)."""
+    def reset(self, mission: Mission, seed: int) -> Any:
+        """Start the simulator at the mission's start: at ``start_z``, or ``start_altitude_m``
+        above the highest terrain within 1.5 m (so a start is never inside a coral head);
+        ``seed`` seeds the simulator's run (current, pixel noise)."""
         x, y = mission.start_xy
+        ground = float(self.world.height(np.array([x]), np.array([y]))[0])
         if mission.start_z is not None:
             z = float(mission.start_z)
         else:
             a = np.linspace(-1.5, 1.5, 7)
             gx, gy = np.meshgrid(x + a, y + a)
             z = float(np.max(self.world.height(gx, gy))) + self.start_altitude_m
-        z = min(z, -self.params.min_depth_m)
-        return RobotState(float(x), float(y), z, float(mission.start_yaw))
+        obs = self.sim.reset(
+            int(seed) % 2**32, start=(float(x), float(y), z - ground, float(mission.start_yaw))
+        )
+        self._front = obs.front
+        return obs.state
 
-    def observe(self, state: RobotState) -> Observation:
-        R = rotation_wb(state.yaw, state.pitch)
-        p = state.position
-        image = (
-            self._render(self.world, self.front, p, R).image if self.render_images else self._blank
-        )
-        front = self.world.coral_fraction(
-            p, R, "front", self.sim_config.front, stride=self.coral_stride
-        )
-        down = self.world.coral_fraction(
-            p, R, "down", self.sim_config.down, stride=self.coral_stride
-        )
+    def step(self, yaw_class: int, pitch_class: int) -> StepOutcome:
+        """One ``SimEnv.step``; its new collisions say terrain contact or the world's edge."""
+        n = len(self.sim.collisions)
+        res = self.sim.step(yaw_class, pitch_class, "policy")
+        self._front = res.obs.front
+        kinds = {c.kind for c in self.sim.collisions[n:]} if res.collided else set()
+        return StepOutcome(res.obs.state, "terrain" in kinds, "edge" in kinds)
+
+    def observe(self, state: Any) -> Observation:
+        """The simulator's current front frame (decoded JPEG) and the coral fractions."""
+        R, p = state.R_wb, state.position
+        image = self._front if self._front is not None else self._blank
+        cfg, k = self.sim_config, self.coral_stride
+        front = self.world.coral_fraction(p, R, "front", cfg.front, stride=k)
+        down = self.world.coral_fraction(p, R, "down", cfg.down, stride=k)
         return Observation(image, float(front), float(down))
-
-    def collides(self, state: RobotState) -> bool:
-        return bool(
-            np.asarray(self.world.collides(state.position[None], self.radius_m)).reshape(-1)[0]
-        )
 
 
 class ReefEnv(NavEnv):
@@ -142,8 +135,6 @@ class ReefEnv(NavEnv):
         render_images: bool = True,
         render_mode: str | None = None,
     ) -> None:
-        import json
-
         cfg = config or EpisodeConfig()
         if world is None:
             world = load_world(
@@ -152,6 +143,7 @@ class ReefEnv(NavEnv):
         backend = ReefBackend(
             world,
             sim_config=sim_config,
+            control_hz=cfg.control_hz,
             render_images=render_images,
             start_altitude_m=cfg.start_altitude_m,
             coral_stride=cfg.coral_stride,

@@ -3,7 +3,8 @@
 The observation at a simulated pose is the logged front frame nearest in position and heading
 (distance ``|dp| + yaw_weight * |dyaw|``); when no logged frame lies within ``pos_tol_m`` and
 ``yaw_tol_deg`` the step is out of support (counted; it ends the episode). The robot moves by
-the same model as in ``Reef``; there is no terrain, so no collisions. Coral visible comes from
+the simulator's kinematics (``pipelines.sim.robot.step_robot``, in the simulator's substeps,
+with no water current: a log holds no current model); there is no terrain, so no collisions. Coral visible comes from
 the world of a simulated log (rebuilt from its metadata, at the matched frame's true pose);
 it is NaN for a real log.
 """
@@ -20,11 +21,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from pipelines.closedloop.config import EpisodeConfig, MissionConfig, ReplayConfig
-from pipelines.closedloop.env import NavEnv, Observation, mission_from
+from pipelines.closedloop.env import NavEnv, Observation, StepOutcome, mission_from
 from pipelines.closedloop.errors import ReplayError
 from pipelines.closedloop.lake_io import ReplayData, read_replay_data
 from pipelines.closedloop.missions import Bounds, Mission, wrap_angle
-from pipelines.closedloop.robot import RobotParams, RobotState, rotation_wb
+from pipelines.sim.config import RobotConfig
+from pipelines.sim.robot import Current, RobotState, rotation, step_robot
 
 __all__ = ["ReplayBackend", "ReplayEnv"]
 
@@ -76,6 +78,8 @@ class ReplayBackend:
         world: Any = None,
         cameras: tuple[Any, Any] | None = None,
         coral_stride: int = 8,
+        control_hz: float = 6.0,
+        max_substep_s: float = 0.01,
     ) -> None:
         if len(data.images) == 0:
             raise ReplayError("replay data holds no frames")
@@ -90,11 +94,15 @@ class ReplayBackend:
         self.bounds = Bounds(lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad)
         self.image_shape = (data.height, data.width, 3)
         c = self.config
-        self.params = RobotParams(
+        self.robot = RobotConfig(
             thrust_mps=c.thrust_mps,
-            yaw_rate_per_class=math.radians(c.yaw_rate_per_class_deg),
+            yaw_rate_per_class_deg=c.yaw_rate_per_class_deg,
             yaw_tau_s=c.yaw_tau_s,
         )
+        self.still_water = Current(np.zeros(2), np.zeros(2), 1.0, 0.0)
+        self.control_hz = float(control_hz)
+        self.max_substep_s = float(max_substep_s)
+        self.state: RobotState | None = None
         self.world = world
         self.cameras = cameras if cameras is not None else _cameras_of(data.metadata, data)
         self.coral_stride = coral_stride
@@ -136,14 +144,16 @@ class ReplayBackend:
         ):
             return float("nan"), float("nan")
         if i not in self._coral:
-            R = rotation_wb(float(self.data.gt_yaw[i]), float(self.data.gt_pitch[i]))
+            R = rotation(float(self.data.gt_yaw[i]), float(self.data.gt_pitch[i]))
             p = self.data.gt_position[i]
             f = self.world.coral_fraction(p, R, "front", self.cameras[0], stride=self.coral_stride)
             d = self.world.coral_fraction(p, R, "down", self.cameras[1], stride=self.coral_stride)
             self._coral[i] = (float(f), float(d))
         return self._coral[i]
 
-    def start_state(self, mission: Mission) -> RobotState:
+    def reset(self, mission: Mission, seed: int) -> RobotState:
+        """The mission's start, at ``start_z`` or the depth of the nearest logged frame
+        (``seed`` is unused: replayed motion is deterministic)."""
         x, y = mission.start_xy
         i = self.nearest(np.array([x, y]), mission.start_yaw)
         z = (
@@ -152,18 +162,34 @@ class ReplayBackend:
             else (float(self.data.z[i]) if i is not None else -2.0)
         )
         self.matches = []
-        return RobotState(float(x), float(y), float(z), float(mission.start_yaw))
+        z = min(float(z), -self.robot.min_depth_m)
+        self.state = RobotState(0.0, np.array([x, y, z], float), mission.start_yaw, 0.0, 0.0, 0.0)
+        return self.state
+
+    def step(self, yaw_class: int, pitch_class: int) -> StepOutcome:
+        """One control period of the simulator's kinematics, in substeps of at most
+        ``max_substep_s``; the depth is held below ``min_depth_m``."""
+        if self.state is None:
+            raise ReplayError("reset() the replay before step()")
+        s = self.state
+        dt = 1.0 / self.control_hz
+        n = max(1, math.ceil(dt / self.max_substep_s - 1e-9))
+        for _ in range(n):
+            s = step_robot(s, dt / n, yaw_class, pitch_class, self.robot, self.still_water)
+        if s.position[2] > -self.robot.min_depth_m:
+            p = s.position.copy()
+            p[2] = -self.robot.min_depth_m
+            s = RobotState(s.t, p, s.yaw, s.pitch, s.yaw_rate, s.pitch_rate)
+        self.state = s
+        return StepOutcome(s)
 
     def observe(self, state: RobotState) -> Observation:
-        i = self.nearest(state.xy, state.yaw)
+        i = self.nearest(state.position[:2], state.yaw)
         if i is None:
             return Observation(None, float("nan"), float("nan"))
         self.matches.append(i)
         f, d = self._coral_of(i)
         return Observation(self._image(i), f, d)
-
-    def collides(self, state: RobotState) -> bool:
-        return False
 
 
 class ReplayEnv(NavEnv):
@@ -196,7 +222,10 @@ class ReplayEnv(NavEnv):
             data = read_replay_data(lake_root, log_ids, pose_source=rc.pose_source)
         world = _world_of(data.metadata) if coral else None
         cams = (sim_config.front, sim_config.down) if sim_config is not None else None
-        backend = ReplayBackend(data, rc, world=world, cameras=cams, coral_stride=cfg.coral_stride)
+        backend = ReplayBackend(
+            data, rc, world=world, cameras=cams, coral_stride=cfg.coral_stride,
+            control_hz=cfg.control_hz,
+        )  # fmt: skip
         super().__init__(
             backend, mission_from(mission, goal, waypoints, start), cfg, mission_config, render_mode
         )

@@ -19,7 +19,12 @@ def simulate_logs(
     seed: Annotated[int, typer.Option(help="world seed (and run seed)")] = 0,
     minutes: Annotated[float, typer.Option(help="simulated minutes per log")] = 1.0,
     world: Annotated[str, typer.Option(help="preset: calm, surge, murky, sandy")] = "calm",
-    policy: Annotated[str, typer.Option(help="who drives: expert")] = "expert",
+    policy: Annotated[
+        str, typer.Option(help="who drives: expert, or a training run directory (bc policy)")
+    ] = "expert",
+    explore: Annotated[
+        bool, typer.Option(help="with --policy RUN: the paper's uncertainty-guided exploration")
+    ] = False,
     n_logs: Annotated[int, typer.Option(help="runs in the same world (run index 0..N-1)")] = 1,
     preview: Annotated[bool, typer.Option(help="also write a PNG contact sheet per log")] = False,
 ) -> None:
@@ -33,12 +38,20 @@ def simulate_logs(
     if world not in PRESETS:
         console.print(f"[red]error:[/red] unknown --world {world!r}; one of {', '.join(PRESETS)}")
         raise typer.Exit(2)
-    if policy != "expert":
-        console.print(f"[red]error:[/red] unknown --policy {policy!r}; only 'expert' is built in")
+    if policy != "expert" and not Path(policy).is_dir():
+        console.print(
+            f"[red]error:[/red] --policy {policy!r} is neither 'expert' nor a run directory"
+        )
+        raise typer.Exit(2)
+    if explore and policy == "expert":
+        console.print("[red]error:[/red] --explore needs --policy RUN_DIR (a trained policy)")
         raise typer.Exit(2)
     if minutes <= 0 or n_logs < 1 or seed < 0:
         console.print("[red]error:[/red] --minutes must be > 0, --n-logs >= 1, --seed >= 0")
         raise typer.Exit(2)
+    if policy != "expert":
+        _simulate_policy_logs(out, Path(policy), seed, minutes, world, n_logs, explore)
+        return
     try:
         w = World.from_preset(world, seed)
         table = Table("log", "minutes", "messages", "MB", "collisions", "coral under")
@@ -65,6 +78,28 @@ def simulate_logs(
     except (SimError, OSError) as exc:
         console.print(f"[red]error:[/red] {exc}")
         raise typer.Exit(1) from None
+    console.print(table)
+
+
+def _simulate_policy_logs(
+    out: Path, run: Path, seed: int, minutes: float, world: str, n_logs: int, explore: bool
+) -> None:
+    """A trained policy drives (with exploration: the paper's phase-2 collection; each logged
+    action's source is 'exploration' where the exploration action was taken, else 'policy')."""
+    from pipelines.closedloop.collect import CollectConfig, simulate_exploration_logs
+    from pipelines.closedloop.errors import ClosedLoopError
+    from pipelines.sim.errors import SimError
+
+    try:
+        cfg = CollectConfig(seed=seed, minutes=minutes, n_logs=n_logs, world=world, explore=explore)
+        paths = simulate_exploration_logs(out, run, config=cfg)
+    except (ClosedLoopError, SimError, OSError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(1) from None
+    table = Table("log", "minutes", "MB", "driver")
+    for p in paths:
+        drv = f"{run.name} + exploration" if explore else run.name
+        table.add_row(str(p), f"{minutes:g}", f"{p.stat().st_size / 1e6:.1f}", drv)
     console.print(table)
 
 

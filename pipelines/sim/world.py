@@ -324,15 +324,21 @@ class World:
         stride: int = 4,
     ) -> float:
         """Fraction of the ``camera`` ('front' or 'down') view that is coral at this pose
-        (body position in world metres, body-to-world rotation), by the renderer's ray casting
-        on every ``stride``-th pixel; open water counts as not coral."""
+        (body position in world metres, body-to-world rotation), by ray casting every
+        ``stride``-th pixel with the renderer's casters (the fan caster at the sampled pixels'
+        spacing for the front camera, the steep caster for the down camera); open water
+        counts as not coral."""
         from pipelines.sim.camera import PinholeCamera
-        from pipelines.sim.raycast import cast_rays
+        from pipelines.sim.raycast import cast_rays_fan, cast_rays_steep
 
         cam = PinholeCamera.make(camera, config or CameraConfig())
         dirs = cam.world_rays(np.asarray(R_wb), stride=stride)
         o = np.asarray(position, dtype=np.float64)
-        t = cast_rays(self, o, dirs, cam.config.max_range_m)
+        t_max = cam.config.max_range_m
+        if camera == "down":
+            t = cast_rays_steep(self, o, dirs, t_max)
+        else:
+            t = cast_rays_fan(self, o, dirs, t_max, pixel_angle=stride * cam.pixel_angle())
         hit = np.isfinite(t)
         if not hit.any():
             return 0.0

@@ -14,8 +14,8 @@ import pytest
 from pipelines.closedloop.config import EpisodeConfig
 from pipelines.closedloop.missions import Mission
 from pipelines.closedloop.reef import ReefEnv, load_world
-from pipelines.closedloop.robot import RobotState
 from pipelines.sim.config import CameraConfig, SimConfig
+from pipelines.sim.robot import RobotState
 from storage import Lake
 
 WORLD = {"preset": "calm", "seed": 3, "overrides": {"cell_m": 0.25}}
@@ -70,7 +70,7 @@ def record_log(
         yp, pp = policy.predict(obs["image"], obs["goal"].astype(np.float64))
         a = np.array([int(np.argmax(yp)), int(np.argmax(pp))])
         rows.append(
-            {"t_ns": t0 + int(round(s.t_s * 1e9)), "k": k, "s": s, "jpg": jpg.tobytes(), "a": a - 3}
+            {"t_ns": t0 + int(round(s.t * 1e9)), "k": k, "s": s, "jpg": jpg.tobytes(), "a": a - 3}
         )
         obs, _, term, trunc, info = env.step(a)
         k += 1
@@ -94,15 +94,15 @@ def record_log(
             "encoding": ["jpeg"] * len(t), "image": [r["jpg"] for r in rows],
         })  # fmt: skip
         tx.write("ground_truth", log_id, {
-            "log_id": [log_id] * len(t), "t_ns": t, "x": [x.x for x in st], "y": [x.y for x in st],
-            "z": [x.z for x in st], "qw": [v[0] for v in q], "qx": [v[1] for v in q],
+            "log_id": [log_id] * len(t), "t_ns": t, "x": [x.position[0] for x in st],
+            "y": [x.position[1] for x in st], "z": [x.position[2] for x in st], "qw": [v[0] for v in q], "qx": [v[1] for v in q],
             "qy": [v[2] for v in q], "qz": [v[3] for v in q],
         })  # fmt: skip
         tx.write("samples", log_id, {
             "log_id": [log_id] * len(t), "t_ns": t, "frame_idx": list(range(len(t))),
             "yaw_class": [int(r["a"][0]) for r in rows], "pitch_class": [int(r["a"][1]) for r in rows],
-            "x": [x.x for x in st], "y": [x.y for x in st], "z": [x.z for x in st],
-            "yaw": [x.yaw for x in st], "segment_id": [0] * len(t),
+            "x": [x.position[0] for x in st], "y": [x.position[1] for x in st],
+            "z": [x.position[2] for x in st], "yaw": [x.yaw for x in st], "segment_id": [0] * len(t),
         })  # fmt: skip
     return {"info": info, "n": len(t)}
 

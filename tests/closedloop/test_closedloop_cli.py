@@ -60,3 +60,16 @@ def test_user_errors_exit_non_zero_with_one_line(
     r = runner.invoke(app, ["closed-loop", "--lake", str(tmp_path), "--trials", "1", *args])
     assert r.exit_code == 1
     assert message in r.output and "Traceback" not in r.output
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--explore"], "needs --policy RUN_DIR"),
+        (["--policy", "/nonexistent/run", "--explore"], "neither 'expert' nor a run directory"),
+    ],
+)
+def test_simulate_logs_policy_errors(tmp_path: Path, args: list[str], message: str) -> None:
+    r = runner.invoke(app, ["simulate-logs", "--out", str(tmp_path), "--minutes", "0.01", *args])
+    assert r.exit_code == 2
+    assert message in " ".join(r.output.split()) and "Traceback" not in r.output

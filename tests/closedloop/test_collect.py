@@ -39,3 +39,23 @@ def test_exploration_logs_are_deterministic(tmp_path: Path, world: object) -> No
     with a[0].open("rb") as f:
         topics = [ch.topic for _, ch, _ in make_reader(f).iter_messages()]
     assert topics.count("/cmd/action") == 18  # 3 s at 6 Hz
+
+
+def test_logged_sources_say_where_exploration_was_taken(tmp_path: Path, world: object) -> None:
+    """Branch draws: each /cmd/action carries 'exploration' exactly where the wrapper took the
+    exploration action, 'policy' elsewhere (the lake contract's action sources)."""
+    from mcap_ros2.reader import read_ros2_messages
+
+    from pipelines.closedloop.collect import exploring_policy
+
+    cfg = CollectConfig(seed=3, minutes=0.1, n_logs=1, first_run=4)
+    assert cfg.exploration.draw == "branch"
+    sim = SMALL.model_copy(update={"render_down": False})
+    pol = exploring_policy(Unsure(), cfg.exploration)
+    (path,) = simulate_exploration_logs(tmp_path, pol, config=cfg, sim_config=sim, world=world)
+    logged = [m.ros_msg for m in read_ros2_messages(str(path), topics=["/cmd/action"])]
+    assert [m.source for m in logged] == [h.source for h in pol.history]
+    assert {m.source for m in logged} == {"exploration", "policy"}
+    for m, h in zip(logged, pol.history, strict=True):  # an exploration step executes its class
+        if m.source == "exploration":
+            assert m.yaw_class == h.expl_class

@@ -90,3 +90,52 @@ def test_direct_yaw_is_proportional_and_saturates() -> None:
     assert direct_yaw_class(None, g) == 0
     yaw, pitch = DirectPolicy().predict(np.zeros((4, 4, 3), np.uint8), np.array([0.0, 3.0]))
     assert yaw.argmax() - 3 == 3 and pitch.argmax() - 3 == 0
+
+
+def test_reef_runs_the_simulators_step_api(world: object) -> None:
+    """Reef's image is the simulator's logged front frame (noise, JPEG) and its motion the
+    simulator's (with its water current)."""
+    import cv2
+
+    from pipelines.sim.world import World
+
+    env = ReefEnv(world=world, sim_config=SMALL, config=EpisodeConfig(coral_stride=12))
+    m = Mission("s", "pair", (50.0, 50.0), 0.3, np.array([[70.0, 50.0]]))
+    obs, _ = env.reset(seed=5, options={"mission": m})
+    for _ in range(3):
+        obs, *_ = env.step(np.array([4, 3]))
+    jpeg = env.backend.sim._obs.front_jpeg  # type: ignore[attr-defined]
+    logged = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    np.testing.assert_array_equal(obs["image"], logged)
+    assert len(np.unique(obs["image"])) > 10  # a real rendered frame, not a blank
+    # a steady 0.3 m/s current: the ground track differs from still water's 0.41 m/s
+    drift = World(world.params.model_copy(update={"current_mean_mps": 0.3}), world.seed)  # type: ignore[attr-defined]
+    still = ReefEnv(world=world, sim_config=SMALL, render_images=False)
+    moving = ReefEnv(world=drift, sim_config=SMALL, render_images=False)
+    ends = []
+    for e in (still, moving):
+        e.reset(seed=5, options={"mission": m})
+        for _ in range(30):
+            _, _, term, trunc, info = e.step(np.array([3, 3]))
+        ends.append(np.array(info["pose"][:2]))
+    assert np.hypot(*(ends[0] - (50.0, 50.0))) == pytest.approx(0.41 * 5.0, rel=1e-3)
+    assert np.hypot(*(ends[1] - ends[0])) == pytest.approx(0.3 * 5.0, rel=1e-2)
+
+
+def test_goal_clip_keeps_direction_and_caps_range() -> None:
+    from pipelines.closedloop.policies import GoalClipPolicy
+
+    seen: list[np.ndarray] = []
+
+    class Spy:
+        def predict(
+            self, image: np.ndarray, goal: np.ndarray | None
+        ) -> tuple[np.ndarray, np.ndarray]:
+            seen.append(np.asarray(goal))
+            return DirectPolicy().predict(image, goal)
+
+    p = GoalClipPolicy(Spy(), 2.0)
+    p.predict(np.zeros((4, 4, 3), np.uint8), np.array([30.0, -40.0]))
+    p.predict(np.zeros((4, 4, 3), np.uint8), np.array([1.0, 1.0]))
+    np.testing.assert_allclose(seen[0], [1.2, -1.6])  # 50 m at (0.6, -0.8) -> 2 m
+    np.testing.assert_allclose(seen[1], [1.0, 1.0])  # within range: unchanged

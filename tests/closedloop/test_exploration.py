@@ -109,3 +109,25 @@ def test_same_seed_same_sequence_and_reset() -> None:
 def test_config_errors_name_the_field(field: str, value: object) -> None:
     with pytest.raises(ConfigError, match=field if field != "t_hi_s" else "t_hi_s"):
         validated(ExplorationConfig, {field: value}, "exploration")
+
+
+def test_branch_draw_takes_exploration_with_probability_w() -> None:
+    """``draw="branch"``: one-hot exploration action with probability w, else the policy's
+    distribution, so a sample of it follows the paper's mixture; the source says which."""
+    base = np.array([1.0, 2.0, 4.0, 8.0, 4.0, 2.0, 1.0])
+    cfg = ExplorationConfig(seed=3, draw="branch", bandwidth_nats=1.5)
+    wrapped = ExploringPolicy(FixedPolicy(base), cfg, control_hz=6.0)
+    outs = [wrapped.predict(IMG, None)[0] for _ in range(4000)]
+    w = gate_weight(entropy(base), 1.5)
+    expl = np.array([s.source == "exploration" for s in wrapped.history])
+    assert abs(expl.mean() - w) < 0.03
+    for yaw, s in zip(outs, wrapped.history, strict=True):
+        if s.source == "exploration":
+            np.testing.assert_array_equal(yaw, one_hot(s.expl_class))
+        else:
+            np.testing.assert_allclose(yaw, base / base.sum())
+    # the marginal of a sample of the returned distribution is the mixture
+    rng = np.random.default_rng(0)
+    drawn = np.array([rng.choice(7, p=y) for y in outs])
+    mixed = np.mean([mix(base, one_hot(s.expl_class), w) for s in wrapped.history], axis=0)
+    np.testing.assert_allclose(np.bincount(drawn, minlength=7) / len(drawn), mixed, atol=0.03)

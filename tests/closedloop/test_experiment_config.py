@@ -1,0 +1,33 @@
+"""The experiment's scales and the phase cache key."""
+
+from __future__ import annotations
+
+import pytest
+
+from pipelines.closedloop.config import EpisodeConfig
+from pipelines.closedloop.errors import ConfigError
+from pipelines.closedloop.experiment import SCALES, ExperimentConfig
+
+
+def test_scales_and_phase_key() -> None:
+    assert set(SCALES) == {"quick", "medium", "paper"}
+    med = ExperimentConfig.scale("medium", seed=2)
+    assert med.seed == 2 and med.trials == 30 and med.n_waypoints == 10
+    # the evaluation's fields do not change the key of the cached data and training ...
+    ev = med.model_copy(update={"trials": 5, "episode": EpisodeConfig(time_slack=1.0)})
+    assert ev.phase_key() == med.phase_key()
+    # ... the data's and training's do
+    assert med.model_copy(update={"explore_minutes": 1.0}).phase_key() != med.phase_key()
+    assert ExperimentConfig.scale("medium", seed=3).phase_key() != med.phase_key()
+    with pytest.raises(ConfigError, match="scale"):
+        ExperimentConfig.scale("huge")
+
+
+def test_gc_key_follows_gc_training_only() -> None:
+    med = ExperimentConfig.scale("medium")
+    other = med.model_copy(update={"gc_tau": 45})
+    assert other.phase_key() == med.phase_key() and other.gc_key() != med.gc_key()
+    more = med.model_copy(update={"gc_train_overrides": {}})
+    assert more.phase_key() == med.phase_key() and more.gc_key() != med.gc_key()
+    plain = med.model_copy(update={"gc_tau": None, "gc_train_overrides": {}})
+    assert plain.gc_key() == plain.phase_key()
