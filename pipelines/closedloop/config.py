@@ -12,9 +12,10 @@ import json
 from typing import Any, Literal, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from pipelines.closedloop.errors import ConfigError
+from pipelines.configs import validate
 
 __all__ = [
     "DirectConfig",
@@ -166,12 +167,7 @@ class ClosedLoopConfig(BaseModel):
 
 def validated(model: type[M], data: dict[str, Any], source: str) -> M:
     """``model.model_validate(data)``, raising :class:`ConfigError` naming the field."""
-    try:
-        return model.model_validate(data)
-    except ValidationError as e:
-        err = e.errors()[0]
-        field = ".".join(str(p) for p in err["loc"]) or "(root)"
-        raise ConfigError(f"{source}: field {field!r}: {err['msg']}") from None
+    return validate(model, data, source, ConfigError)
 
 
 def config_hash(config: BaseModel) -> str:

@@ -37,6 +37,7 @@ from pipelines.closedloop.errors import ClosedLoopError, ConfigError, Experiment
 from pipelines.closedloop.evaluate import compare, make_env, make_policy, run_closed_loop
 from pipelines.closedloop.lake_io import log_collisions, read_diversity_inputs, read_trajectories
 from pipelines.closedloop.missions import splice_missions
+from pipelines.configs import deep_merge
 
 __all__ = ["SCALES", "ExperimentConfig", "ExperimentSummary", "run_experiment"]
 
@@ -199,13 +200,6 @@ def _diversity(lake: Path, horizon: int, minutes_per_log: float) -> dict[str, fl
     return d
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
 def _cached(
     out: Path, name: str, key: str, fn: Callable[[], dict[str, Any]], log: Callable[[str], Any]
 ) -> dict[str, Any]:
@@ -246,9 +240,9 @@ def run_experiment(
     key = config.phase_key()
 
     def train_cfg(kind: str, **extra: Any) -> Any:
-        over = _merge(dict(config.train_overrides), {"model": {"kind": kind}, **extra})
+        over = deep_merge(dict(config.train_overrides), {"model": {"kind": kind}, **extra})
         if kind == "gc":
-            over = _merge(over, config.gc_train_overrides)
+            over = deep_merge(over, config.gc_train_overrides)
         return st["preset"](config.train_preset, seed=config.seed, **over)
 
     # ---- phase 1: expert logs, behaviour cloning
