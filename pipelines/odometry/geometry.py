@@ -35,7 +35,8 @@ def matrix_from_quat(q: F64) -> F64:
     """(..., 4) quaternions (w, x, y, z) -> (..., 3, 3) rotation matrices."""
     q = np.asarray(q, dtype=float).reshape(-1, 4)
     m = Rotation.from_quat(np.concatenate([q[:, 1:], q[:, :1]], axis=1)).as_matrix()
-    return m.reshape(*np.shape(q)[:-1], 3, 3) if q.shape[0] > 1 else m[0]
+    out: F64 = m.reshape(*np.shape(q)[:-1], 3, 3) if q.shape[0] > 1 else m[0]
+    return out
 
 
 def triad(f_body: F64, m_body: F64, b_world: F64) -> F64:
@@ -59,7 +60,8 @@ def triad(f_body: F64, m_body: F64, b_world: F64) -> F64:
 
     w = frame(np.broadcast_to(up, f.shape), np.broadcast_to(b, f.shape))
     bf = frame(f, m)
-    return np.einsum("nij,nkj->nik", w, bf)
+    out: F64 = np.einsum("nij,nkj->nik", w, bf)
+    return out
 
 
 def yaw_of(r: F64) -> F64:

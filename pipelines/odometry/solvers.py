@@ -173,7 +173,7 @@ def _incremental(
             stamps = {X(k): inp.t[k], V(k): inp.t[k], B(k): inp.t[k]}
             if cfg.current_model:
                 stamps[C(k)] = inp.t[k]
-            smoother.update(factors, vals, stamps)
+            smoother.update(factors, vals, stamps)  # type: ignore[call-overload,arg-type]
             latest = smoother.calculateEstimate()
             while oldest < k and inp.t[k] - inp.t[oldest] >= lag_s * 0.95:
                 record(latest, oldest)

@@ -99,7 +99,9 @@ def simulate_swim(
         depth = depth + rng.normal(0, 0.01, n)
     else:
         gyro_m, acc_m = gyro, f_b
-    return Swim(t, p, v, r_wb, gyro_m, acc_m, mag, depth, hard, gb, ab)
+    return Swim(
+        np.asarray(t, dtype=np.float64), p, v, r_wb, gyro_m, acc_m, mag, depth, hard, gb, ab
+    )
 
 
 @dataclass(frozen=True)
@@ -151,7 +153,8 @@ def render_down(
     def height(x: F64, y: F64) -> F64:
         i = np.clip(((y + half) / terrain.res_m).astype(int), 0, n - 1)
         j = np.clip(((x + half) / terrain.res_m).astype(int), 0, n - 1)
-        return seafloor_z + h[i, j]
+        out: F64 = seafloor_z + h[i, j]
+        return out
 
     s = (seafloor_z - p_w[2]) / rays_w[..., 2]
     for _ in range(8):  # fixed-point ray/heightfield intersection (gentle slopes)
@@ -163,7 +166,8 @@ def render_down(
     mx = ((x + half) / terrain.res_m).astype(np.float32)
     my = ((y + half) / terrain.res_m).astype(np.float32)
     img = cv2.remap(tex.astype(np.float32), mx, my, cv2.INTER_LINEAR)
-    return np.clip(img * 255.0, 0, 255).astype(np.uint8)
+    out: NDArray[np.uint8] = np.clip(img * 255.0, 0, 255).astype(np.uint8)
+    return out
 
 
 def synthetic_log_tables(

@@ -47,7 +47,7 @@ def decode_gray(data: bytes) -> NDArray[np.uint8]:
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise ValueError("image bytes do not decode")
-    return img
+    return np.asarray(img, dtype=np.uint8)
 
 
 @dataclass
