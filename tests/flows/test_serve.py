@@ -61,12 +61,12 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "pipelines.cli", *args]
 
 
-def _wait(pred: object, timeout_s: float, what: str) -> None:
+def _wait(pred: object, timeout_s: float, what: str, poll_s: float = 0.5) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if pred():  # type: ignore[operator]
             return
-        time.sleep(0.5)
+        time.sleep(poll_s)
     raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
@@ -121,22 +121,25 @@ def test_killed_run_then_rerun_leaves_a_consistent_lake(
     server: dict[str, str], tmp_path: Path
 ) -> None:
     inbox = tmp_path / "inbox"
-    for seed in range(31, 34):
-        write_sensor_log(inbox / f"log{seed}.mcap", seed=seed, seconds=25.0)
+    # Six logs, killed as soon as the first is in the lake (polled every 20 ms): the other five
+    # cannot all land in that time, whatever the machine's speed.
+    n_logs = 6
+    for seed in range(31, 31 + n_logs):
+        write_sensor_log(inbox / f"log{seed}.mcap", seed=seed, seconds=40.0)
     lake, state = tmp_path / "lake", tmp_path / "state"
     args = ("run", "--inbox", str(inbox), "--lake", str(lake), "--state", str(state),
             "--until", "ingest", "--runner", "sequential")  # fmt: skip
     proc = subprocess.Popen(_cli(*args), env=server, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    _wait(lambda: len(Lake(lake).keys("logs")) >= 1 or proc.poll() is not None, 120, "a log")
+    _wait(lambda: len(Lake(lake).keys("logs")) >= 1 or proc.poll() is not None, 120, "a log", 0.02)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     n_at_kill = len(Lake(lake).keys("logs"))
     assert check_lake(str(lake), min_logs=1)[0] == []  # consistent even mid-run
     rerun = subprocess.run(_cli(*args), env=server, capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
-    assert Lake(lake).read("logs").height == 3
-    assert check_lake(str(lake), min_logs=3)[0] == []
+    assert Lake(lake).read("logs").height == n_logs
+    assert check_lake(str(lake), min_logs=n_logs)[0] == []
     # the same tables as one uninterrupted ingest (here without Prefect: the stage itself)
     from pipelines.ingest import ingest_log
 
@@ -145,4 +148,4 @@ def test_killed_run_then_rerun_leaves_a_consistent_lake(
         ingest_log(p, ref)
     for t in ("imu", "depth", "mag"):
         assert Lake(lake).content_hash(t) == Lake(ref).content_hash(t), t
-    assert n_at_kill < 3, "the run finished before it was killed; make the logs longer"
+    assert n_at_kill < n_logs, "the run finished before it was killed; make the logs longer"
