@@ -2,21 +2,28 @@
 
 Writes (in a temp dir) a ROS 2 MCAP of 640x480 random-texture JPEG frames (front 6 Hz, down
 15 Hz; a few JPEGs encoded once with OpenCV and reused), IMU 100 Hz, pressure, sonar, mag 20 Hz,
-odometry, ground truth and actions; then times (a) iterating every message with mcap's reader
-and (b) ``ingest_log`` into a fresh lake, and prints MB/s, msg/s, the ratio and peak RSS.
+odometry, ground truth and actions; then times, interleaved ``--repeat`` times with the log in
+the page cache, every import done and dirty pages flushed before each timed step, (a) iterating
+every message with mcap's reader (its defaults; also once with CRC checks, which ingest always
+does) and (b) ``ingest_log`` into a fresh lake, and prints MB/s, msg/s, the median ratio with
+its spread, and peak RSS.
 
-    .venv/bin/python bench/bench_ingest.py [--mb 200] [--keep DIR]
+    .venv/bin/python bench/bench_ingest.py [--mb 200] [--repeat 5] [--keep DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
+import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -135,13 +142,35 @@ def write_log(path: Path, target_mb: float) -> int:
     return n
 
 
-def raw_read(path: Path) -> tuple[float, int]:
-    t = time.perf_counter()
+def raw_read(path: Path, validate_crcs: bool = False) -> tuple[float, float, int]:
+    """Wall and CPU seconds to iterate every message with mcap's reader (chunks decompressed,
+    each message's bytes in hand), and the count."""
+    _settle()
+    t, c = time.perf_counter(), time.process_time()
     n = 0
     with open(path, "rb") as f:
-        for _schema, _channel, _message in make_reader(f).iter_messages(log_time_order=False):
+        reader = make_reader(f, validate_crcs=validate_crcs)
+        for _schema, _channel, _message in reader.iter_messages(log_time_order=False):
             n += 1
-    return time.perf_counter() - t, n
+    return time.perf_counter() - t, time.process_time() - c, n
+
+
+def timed_ingest(log: Path, lake: Path) -> tuple[float, float, Any]:
+    """Wall and CPU seconds (all threads) of one ``ingest_log`` of ``log`` into a fresh lake
+    (removed after), and its result."""
+    shutil.rmtree(lake, ignore_errors=True)
+    _settle()
+    t, c = time.perf_counter(), time.process_time()
+    r = ingest_log(log, lake, config=IngestConfig(force=True))
+    s, cpu = time.perf_counter() - t, time.process_time() - c
+    shutil.rmtree(lake, ignore_errors=True)
+    return s, cpu, r
+
+
+def _settle() -> None:
+    """Flush dirty pages (the log just written, the last lake) before a timed step, so no
+    step pays for another's write-back."""
+    os.sync()
 
 
 def _rss_child(log: Path, lake: Path) -> None:
@@ -176,41 +205,76 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mb", type=float, default=200.0, help="log size to generate (MB)")
     ap.add_argument("--keep", type=Path, default=None, help="folder to keep the log and lake in")
+    ap.add_argument("--repeat", type=int, default=5, help="interleaved timing runs")
     args = ap.parse_args()
     tmp = Path(args.keep or tempfile.mkdtemp(prefix="bench-ingest-"))
     tmp.mkdir(parents=True, exist_ok=True)
-    log = tmp / "bench.mcap"
-    t = time.perf_counter()
-    n = write_log(log, args.mb)
-    mb = log.stat().st_size / 1e6
-    print(f"wrote {log} : {mb:.1f} MB, {n:,} messages in {time.perf_counter() - t:.1f} s")
-    # warm-up on a small log: imports and type registration are once per process, not per MB
-    warm = tmp / "warm.mcap"
-    write_log(warm, 2)
-    ingest_log(warm, tmp / "warm-lake", config=IngestConfig(force=True))
-    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    raw_s, raw_n = raw_read(log)
-    assert raw_n == n
-    t = time.perf_counter()
-    r = ingest_log(log, tmp / "lake", config=IngestConfig(force=True))
-    ing_s = time.perf_counter() - t
-    assert r.status == "ok" and r.n_messages == n, r
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"{'':24s}{'seconds':>9s}{'MB/s':>9s}{'msg/s':>11s}")
-    print(f"{'mcap raw iteration':24s}{raw_s:9.2f}{mb / raw_s:9.0f}{n / raw_s:11,.0f}")
-    print(f"{'ingest (to Parquet)':24s}{ing_s:9.2f}{mb / ing_s:9.0f}{n / ing_s:11,.0f}")
-    print(f"ratio ingest / raw read speed: {raw_s / ing_s:.2f} (target >= 0.5)")
-    print(f"rows: {r.rows}")
-    del peak, rss_before
-    small = tmp / "small.mcap"
-    write_log(small, max(10.0, args.mb / 8))
-    for name, path in (("this log", log), ("a log 1/8 its size", small)):
-        before, after = peak_rss(path, tmp / "rss-lake")
-        size = path.stat().st_size / 1e6
-        print(
-            f"peak RSS of an ingest-only process, {name} ({size:.0f} MB): {after:.0f} MiB "
-            f"({after - before:.0f} MiB above the {before:.0f} MiB after imports)"
+    try:
+        log = tmp / "bench.mcap"
+        t = time.perf_counter()
+        n = write_log(log, args.mb)
+        mb = log.stat().st_size / 1e6
+        print(f"wrote {log} : {mb:.1f} MB, {n:,} messages in {time.perf_counter() - t:.1f} s")
+        # warm-up on a small log: imports and type registration are once per process, not per MB
+        warm = tmp / "warm.mcap"
+        write_log(warm, 2)
+        timed_ingest(warm, tmp / "warm-lake")
+        raw_read(log)  # the log in the page cache for both contenders
+        raws, crcs, ings, ratios, raw_cpu, ing_cpu = [], [], [], [], [], []
+        r = None
+        for i in range(args.repeat):  # interleaved (order alternating): the same machine load
+            if i % 2:
+                ing_s, ing_c, r = timed_ingest(log, tmp / "lake")
+            raw_s, raw_c, raw_n = raw_read(log)
+            assert raw_n == n
+            if not i % 2:
+                ing_s, ing_c, r = timed_ingest(log, tmp / "lake")
+            assert r is not None and r.status == "ok" and r.n_messages == n, r
+            crcs.append(raw_read(log, validate_crcs=True)[0])
+            raws.append(raw_s)
+            ings.append(ing_s)
+            raw_cpu.append(raw_c)
+            ing_cpu.append(ing_c)
+            ratios.append(raw_s / ing_s)
+        raw_s, crc_s, ing_s, raw_c, ing_c = (
+            statistics.median(x) for x in (raws, crcs, ings, raw_cpu, ing_cpu)
         )
+        print(f"{args.repeat} interleaved runs, medians:")
+        print(f"{'':34s}{'seconds':>9s}{'MB/s':>9s}{'msg/s':>11s}{'CPU s':>8s}")
+        for name, sec, cpu in (
+            ("mcap raw iteration", raw_s, f"{raw_c:8.2f}"),
+            ("mcap raw iteration, CRCs checked", crc_s, ""),
+            ("ingest (to Parquet)", ing_s, f"{ing_c:8.2f}"),
+        ):
+            print(f"{name:34s}{sec:9.2f}{mb / sec:9.0f}{n / sec:11,.0f}{cpu}")
+        print(
+            f"ratio ingest / raw read speed: median {statistics.median(ratios):.2f} "
+            f"(min {min(ratios):.2f}, max {max(ratios):.2f}; target >= 0.5)"
+        )
+        print(f"ratio vs the CRC-checking raw read: {crc_s / ing_s:.2f}")
+        print(
+            f"CPU seconds ratio (raw / ingest, all threads; what one free core would give): "
+            f"{raw_c / ing_c:.2f}"
+        )
+        print(
+            "per run (raw s / ingest s): "
+            + ", ".join(f"{a:.2f}/{b:.2f}" for a, b in zip(raws, ings, strict=True))
+        )
+        assert r is not None
+        print(f"rows: {r.rows}")
+        small = tmp / "small.mcap"
+        write_log(small, max(10.0, args.mb / 8))
+        for name, path in (("this log", log), ("a log 1/8 its size", small)):
+            before, after = peak_rss(path, tmp / "rss-lake")
+            size = path.stat().st_size / 1e6
+            print(
+                f"peak RSS of an ingest-only process, {name} ({size:.0f} MB): {after:.0f} MiB "
+                f"({after - before:.0f} MiB above the {before:.0f} MiB after imports)"
+            )
+
+    finally:
+        if args.keep is None:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -288,16 +288,19 @@ class Lake:
         self._remove(self._partition_uri(table, key))
 
     def _write_parquet(self, spec: TableSpec, t: pa.Table, path: str) -> None:
+        kwargs: dict[str, Any] = {
+            "compression": _compression(spec),
+            "row_group_size": max(1, min(t.num_rows, 1 << 20)),
+            "use_dictionary": ["log_id", "camera", "encoding", "source", "solver", "kind"],
+            # Min/max of image bytes help no reader and cost a pass over them.
+            "write_statistics": [f.name for f in spec.schema if f.type != pa.binary()],
+        }
+        if self._local:
+            # Arrow's own file writes: no Python file object (no GIL, one copy fewer).
+            pq.write_table(t, path, **kwargs)
+            return
         with self._fs.open(path, "wb") as f:
-            pq.write_table(
-                t,
-                f,
-                compression=_compression(spec),
-                row_group_size=max(1, min(t.num_rows, 1 << 20)),
-                use_dictionary=["log_id", "camera", "encoding", "source", "solver", "kind"],
-                # Min/max of image bytes help no reader and cost a pass over them.
-                write_statistics=[f.name for f in spec.schema if f.type != pa.binary()],
-            )
+            pq.write_table(t, f, **kwargs)
 
     def _resort(self, spec: TableSpec, staged: str, n_files: int) -> None:
         import duckdb

@@ -11,7 +11,7 @@ import base64
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -102,10 +102,25 @@ class _Ctx:
     accel_units: str = "auto"
 
 
+_STAMP = ("header.stamp.sec", "header.stamp.nanosec")
+_XYZ = ("x", "y", "z")
+
+
+def _paths(prefix: str, names: tuple[str, ...] = _XYZ) -> tuple[str, ...]:
+    return tuple(f"{prefix}.{n}" for n in names)
+
+
 class Converter:
-    """Feeds decoded messages of one topic into the sink; counts what it drops."""
+    """Feeds decoded messages of one topic into the sink; counts what it drops.
+
+    ``feed`` takes a message object. Where :meth:`fields` names the fields it needs (header
+    stamp first), the router may instead decode just those and call :meth:`feed_fields` with
+    them as a tuple (no message objects); both paths give the same rows.
+    """
 
     table = ""
+    #: message type -> dotted field paths :meth:`feed_fields` takes (stamp sec, nanosec first)
+    FIELDS: ClassVar[dict[str, tuple[str, ...]]] = {}
 
     def __init__(self, ctx: _Ctx) -> None:
         self.ctx = ctx
@@ -117,8 +132,22 @@ class Converter:
         self.notes: list[str] = []
         self._offset_checked = False
 
+    def fields(self) -> tuple[str, ...] | None:
+        """The fields :meth:`feed_fields` takes for this topic's type, or None."""
+        return self.FIELDS.get(self.ctx.msgtype)
+
+    def feed_fields(self, v: tuple[Any, ...], log_t: int) -> None:
+        raise NotImplementedError
+
     def t(self, msg: Any, log_t: int) -> int:
-        t = stamp_ns(msg, log_t)
+        return self._stamp(stamp_ns(msg, log_t), log_t)
+
+    def t_of(self, sec: int, nanosec: int, log_t: int) -> int:
+        """t_ns from a header stamp's integers (the log time where it is zero)."""
+        t = sec * 1_000_000_000 + nanosec or log_t
+        return t if self._offset_checked else self._stamp(t, log_t)
+
+    def _stamp(self, t: int, log_t: int) -> int:
         if not self._offset_checked:
             self._offset_checked = True
             off = abs(t - log_t) / 1e9
@@ -164,9 +193,22 @@ class ImuConverter(Converter):
         )
         self._pending: list[tuple[Any, ...]] = []
 
+    FIELDS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "sensor_msgs/msg/Imu": (
+            *_STAMP,
+            *_paths("angular_velocity"),
+            *_paths("linear_acceleration"),
+        )
+    }
+
     def feed(self, msg: Any, log_t: int) -> None:
         w, a = msg.angular_velocity, msg.linear_acceleration
-        row = (self.t(msg, log_t), w.x, w.y, w.z, a.x, a.y, a.z)
+        self._row((self.t(msg, log_t), w.x, w.y, w.z, a.x, a.y, a.z))
+
+    def feed_fields(self, v: tuple[Any, ...], log_t: int) -> None:
+        self._row((self.t_of(v[0], v[1], log_t), *v[2:]))
+
+    def _row(self, row: tuple[Any, ...]) -> None:
         if not _finite(*row[1:]):
             self.n_dropped += 1
             return
@@ -209,15 +251,28 @@ class ImuConverter(Converter):
 
 class DepthConverter(Converter):
     table = "depth"
+    FIELDS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "sensor_msgs/msg/FluidPressure": (*_STAMP, "fluid_pressure")
+    }
 
     def feed(self, msg: Any, log_t: int) -> None:
         p = float(msg.fluid_pressure)
         if not math.isfinite(p):
             self.n_dropped += 1
             return
+        self._row(self.t(msg, log_t), p)
+
+    def feed_fields(self, v: tuple[Any, ...], log_t: int) -> None:
+        p = float(v[2])
+        if not math.isfinite(p):
+            self.n_dropped += 1
+            return
+        self._row(self.t_of(v[0], v[1], log_t), p)
+
+    def _row(self, t: int, p: float) -> None:
         c = self.ctx.config
         depth = (p - c.surface_pressure_pa) / (c.water_density_kg_m3 * c.gravity_m_s2)
-        self.sink.add("depth", (self.t(msg, log_t), p, depth))
+        self.sink.add("depth", (t, p, depth))
 
     def finish(self) -> list[str]:
         if self.n_dropped:
@@ -230,24 +285,44 @@ class DepthConverter(Converter):
 class SonarConverter(Converter):
     table = "sonar"
 
+    FIELDS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "sensor_msgs/msg/Range": (*_STAMP, "range", "min_range", "max_range", "field_of_view")
+    }
+
     def feed(self, msg: Any, log_t: int) -> None:
-        r, lo, hi = float(msg.range), float(msg.min_range), float(msg.max_range)
+        t = self.t(msg, log_t)
+        self._row(t, msg.range, msg.min_range, msg.max_range, msg.field_of_view)
+
+    def feed_fields(self, v: tuple[Any, ...], log_t: int) -> None:
+        self._row(self.t_of(v[0], v[1], log_t), v[2], v[3], v[4], v[5])
+
+    def _row(self, t: int, r_: Any, lo_: Any, hi_: Any, fov_: Any) -> None:
+        r, lo, hi, fov = float(r_), float(lo_), float(hi_), float(fov_)
         valid = math.isfinite(r) and lo <= r <= hi
-        fov = float(msg.field_of_view)
-        self.sink.add("sonar", (self.t(msg, log_t), r, valid, lo, hi, fov))
+        self.sink.add("sonar", (t, r, valid, lo, hi, fov))
 
 
 class MagConverter(Converter):
     table = "mag"
 
+    FIELDS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "sensor_msgs/msg/MagneticField": (*_STAMP, *_paths("magnetic_field"))
+    }
+
     def feed(self, msg: Any, log_t: int) -> None:
-        self.n_in += 1
         m = msg.magnetic_field
-        x, y, z = float(m.x), float(m.y), float(m.z)
+        self._row(self.t(msg, log_t), m.x, m.y, m.z)
+
+    def feed_fields(self, v: tuple[Any, ...], log_t: int) -> None:
+        self._row(self.t_of(v[0], v[1], log_t), v[2], v[3], v[4])
+
+    def _row(self, t: int, x_: Any, y_: Any, z_: Any) -> None:
+        self.n_in += 1
+        x, y, z = float(x_), float(y_), float(z_)
         if not _finite(x, y, z):
             self.n_dropped += 1
             return
-        self.sink.add("mag", (self.t(msg, log_t), x, y, z))
+        self.sink.add("mag", (t, x, y, z))
 
     def finish(self) -> list[str]:
         if self.n_dropped:
@@ -258,9 +333,11 @@ class MagConverter(Converter):
         return super().finish()
 
 
-def _bytes_of(data: Any) -> bytes:
+def _bytes_of(data: Any) -> bytes | memoryview:
     if isinstance(data, bytes):
         return data
+    if isinstance(data, memoryview) and data.ndim == 1 and data.itemsize == 1:
+        return data  # a view of the payload: copied once, into the frames column
     if isinstance(data, str):  # JSON (foxglove) images are base64
         return base64.b64decode(data, validate=False)
     if isinstance(data, np.ndarray):
@@ -280,6 +357,7 @@ class FrameConverter(Converter):
 
     def feed(self, msg: Any, log_t: int) -> None:
         t = self.t(msg, log_t)
+        img: bytes | memoryview
         if self.raw:
             c = self.ctx.config
             try:
@@ -308,7 +386,7 @@ class FrameConverter(Converter):
                     self.first_error = f"format {getattr(msg, 'format', '?')!r}"
                 return
             enc, w, h = info
-        self.sink.add_image((self.camera, t, self.idx, w, h, enc, img), len(img))
+        self.sink.add_image((self.camera, t, self.idx, w, h, enc, img), img)
         self.idx += 1
 
     def finish(self) -> list[str]:
@@ -343,7 +421,21 @@ class CameraInfoConverter(Converter):
         self.sink.add("cameras", row)
 
 
+def _pose_paths(prefix: str) -> tuple[str, ...]:
+    return (
+        *_STAMP,
+        *_paths(f"{prefix}.position"),
+        *_paths(f"{prefix}.orientation", ("w", "x", "y", "z")),
+    )
+
+
 class PoseConverter(Converter):
+    FIELDS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "nav_msgs/msg/Odometry": _pose_paths("pose.pose"),
+        "geometry_msgs/msg/PoseWithCovarianceStamped": _pose_paths("pose.pose"),
+        "geometry_msgs/msg/PoseStamped": _pose_paths("pose"),
+    }
+
     def __init__(self, ctx: _Ctx, table: str) -> None:
         super().__init__(ctx)
         self.table = table
@@ -354,18 +446,30 @@ class PoseConverter(Converter):
         row = (self.t(msg, log_t), p.x, p.y, p.z, q.w, q.x, q.y, q.z)
         self.sink.add(self.table, row)
 
+    def feed_fields(self, v: tuple[Any, ...], log_t: int) -> None:
+        self.sink.add(self.table, (self.t_of(v[0], v[1], log_t), *v[2:]))
+
 
 class ActionConverter(Converter):
     table = "actions"
+    FIELDS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "nav2goal_msgs/msg/Action": (*_STAMP, "yaw_class", "pitch_class", "source")
+    }
 
     def feed(self, msg: Any, log_t: int) -> None:
-        y, p, src = int(msg.yaw_class), int(msg.pitch_class), str(msg.source)
+        self._row(self.t(msg, log_t), msg.yaw_class, msg.pitch_class, msg.source)
+
+    def feed_fields(self, v: tuple[Any, ...], log_t: int) -> None:
+        self._row(self.t_of(v[0], v[1], log_t), v[2], v[3], v[4])
+
+    def _row(self, t: int, y_: Any, p_: Any, src_: Any) -> None:
+        y, p, src = int(y_), int(p_), str(src_)
         if not (-3 <= y <= 3 and -3 <= p <= 3):
             raise ValueError(f"action classes ({y}, {p}) outside -3..3")
         if src not in _ACTION_SOURCES:
             self.notes.append(f"topic {self.ctx.topic!r}: unknown action source {src!r}")
             self.notes = list(dict.fromkeys(self.notes))
-        self.sink.add("actions", (self.t(msg, log_t), y, p, src))
+        self.sink.add("actions", (t, y, p, src))
 
 
 _FACTORIES: dict[str, Callable[[_Ctx], Converter]] = {

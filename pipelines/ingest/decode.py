@@ -1,7 +1,10 @@
 """Decoders from raw payloads to message objects with attribute access.
 
-CDR and ROS 1 payloads are deserialised with rosbags' typestore (about twice as fast as
-mcap_ros2's decoder), with the types registered from the log's own definitions (so custom
+CDR payloads of types without sequences (Imu, FluidPressure, Range, Odometry, ...) are read by
+the compiled layouts of :mod:`pipelines.ingest.cdr` (about 3x faster than rosbags), and
+CompressedImage by a parser that leaves the image bytes in place. Other CDR and ROS 1 payloads
+are deserialised with rosbags' typestore (about twice as fast as mcap_ros2's decoder), with
+the types registered from the log's own definitions (so custom
 ``.msg`` types defined only inside an MCAP schema work); a channel without a definition falls
 back to rosbags' built-in ROS 2 (or ROS 1) types. JSON payloads become attribute namespaces.
 """
@@ -11,17 +14,19 @@ from __future__ import annotations
 import functools
 import json
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from operator import attrgetter
 from types import SimpleNamespace
 from typing import Any
 
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from pipelines.ingest.cdr import CdrLayout, compile_cdr
 from pipelines.ingest.errors import UnsupportedEncodingError
 from pipelines.ingest.stream import ChannelInfo
 
-__all__ = ["Decoder", "make_decoder", "json_namespace"]
+__all__ = ["Decoder", "make_decoder", "make_field_decoder", "json_namespace"]
 
 Decoder = Callable[[bytes | memoryview], Any]
 _SEP = "=" * 80 + "\n"
@@ -79,11 +84,11 @@ class _Header:
 
 
 class CompressedImageView:
-    """A sensor_msgs/CompressedImage whose ``data`` is a slice of the payload (no decode)."""
+    """A sensor_msgs/CompressedImage whose ``data`` is a view of the payload (no copy)."""
 
     __slots__ = ("header", "format", "data")
 
-    def __init__(self, header: _Header, fmt: str, data: bytes) -> None:
+    def __init__(self, header: _Header, fmt: str, data: memoryview) -> None:
         self.header, self.format, self.data = header, fmt, data
 
 
@@ -101,7 +106,7 @@ def _cdr_string(raw: memoryview, pos: int) -> tuple[str, int]:
 
 
 def compressed_image_cdr(raw: bytes | memoryview) -> CompressedImageView:
-    """Parse a little-endian CDR CompressedImage directly: the JPEG bytes are copied once."""
+    """Parse a little-endian CDR CompressedImage directly; ``data`` views the payload."""
     mv = memoryview(raw)
     if len(mv) < 16 or bytes(mv[:2]) != b"\x00\x01":
         raise ValueError("not little-endian CDR")
@@ -114,9 +119,7 @@ def compressed_image_cdr(raw: bytes | memoryview) -> CompressedImageView:
     pos += 4
     if pos + n > len(body) or pos + n + 3 < len(body):
         raise ValueError("CDR CompressedImage size mismatch")
-    return CompressedImageView(
-        _Header(_Stamp(sec, nsec), frame_id), fmt, bytes(body[pos : pos + n])
-    )
+    return CompressedImageView(_Header(_Stamp(sec, nsec), frame_id), fmt, body[pos : pos + n])
 
 
 def _image_fast(slow: Decoder) -> Decoder:
@@ -135,7 +138,21 @@ def make_decoder(ch: ChannelInfo, msgtype: str | None = None) -> Decoder:
     Raises :class:`UnsupportedEncodingError` naming the topic when the encoding is unknown or
     the definition cannot be parsed.
     """
-    typ = msgtype or ch.msgtype
+    dec: Decoder = _make(ch, msgtype or ch.msgtype, None)
+    return dec
+
+
+def make_field_decoder(ch: ChannelInfo, msgtype: str, fields: Sequence[str]) -> Decoder | None:
+    """A decoder of just ``fields`` (dotted paths) as a tuple, for a CDR channel whose type
+    has a compiled layout with those fields; None otherwise (use :func:`make_decoder`).
+    Payloads the layout refuses (big-endian, damaged) go through rosbags."""
+    if ch.encoding.lower() != "cdr":
+        return None
+    dec: Decoder | None = _make(ch, msgtype, tuple(fields))
+    return dec
+
+
+def _make(ch: ChannelInfo, typ: str, fields: tuple[str, ...] | None) -> Any:
     enc = ch.encoding.lower()
     if enc == "json":
         return _json_decode
@@ -168,9 +185,35 @@ def make_decoder(ch: ChannelInfo, msgtype: str | None = None) -> Decoder:
     if ros1:
         return functools.partial(store.deserialize_ros1, typename=typ)
     slow: Decoder = functools.partial(store.deserialize_cdr, typename=typ)
+    layout = _layout(store, typ)
+    if fields is not None:
+        getter = layout.getter(fields) if layout is not None else None
+        if getter is None:
+            return None
+        pick = attrgetter(*fields)
+        if len(fields) == 1:
+            return _with_fallback(getter, lambda raw: (pick(slow(raw)),))
+        return _with_fallback(getter, lambda raw: pick(slow(raw)))
     if typ == "sensor_msgs/msg/CompressedImage" and _is_standard(store, typ):
         return _image_fast(slow)
-    return slow
+    return slow if layout is None else _with_fallback(layout, slow)
+
+
+@functools.lru_cache(maxsize=256)
+def _layout(store: Typestore, typ: str) -> CdrLayout | None:
+    return compile_cdr(store, typ)
+
+
+def _with_fallback(fast: Decoder, slow: Decoder) -> Decoder:
+    """``fast``, or rosbags' decoder where it refuses a payload (big-endian, damaged)."""
+
+    def dec(raw: bytes | memoryview) -> Any:
+        try:
+            return fast(raw)
+        except (ValueError, struct.error):
+            return slow(raw)
+
+    return dec
 
 
 def _is_standard(store: Typestore, typ: str) -> bool:

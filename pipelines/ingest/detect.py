@@ -33,14 +33,15 @@ def hash_files(files: list[Path], progress: Callable[[int], None] | None = None)
     """SHA-256 (hex) over the bytes of ``files`` in order (names of folder members included)."""
     h = hashlib.sha256()
     multi = len(files) > 1
+    buf = memoryview(bytearray(16 << 20))  # reused: no fresh pages per block
     for f in files:
         if multi:
             h.update(f.name.encode() + b"\0")
-        with open(f, "rb") as fh:
-            while block := fh.read(8 << 20):
-                h.update(block)
+        with open(f, "rb", buffering=0) as fh:
+            while n := fh.readinto(buf):
+                h.update(buf[:n])
                 if progress:
-                    progress(len(block))
+                    progress(n)
     return h.hexdigest()
 
 

@@ -12,7 +12,7 @@ __all__ = ["compressed_info", "encode_raw", "RAW_ENCODINGS"]
 _SOF = frozenset({0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF})
 
 
-def _jpeg_size(b: bytes) -> tuple[int, int] | None:
+def _jpeg_size(b: bytes | memoryview) -> tuple[int, int] | None:
     """(width, height) from the first SOF marker, walking segments (bounded by ``len(b)``)."""
     i, n = 2, len(b)
     while i + 4 <= n:
@@ -37,7 +37,7 @@ def _jpeg_size(b: bytes) -> tuple[int, int] | None:
     return None
 
 
-def compressed_info(data: bytes) -> tuple[str, int, int] | None:
+def compressed_info(data: bytes | memoryview) -> tuple[str, int, int] | None:
     """(encoding 'jpeg'|'png', width, height) of compressed image bytes, or None if neither."""
     if data[:3] == b"\xff\xd8\xff":
         size = _jpeg_size(data)

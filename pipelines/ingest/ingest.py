@@ -12,17 +12,19 @@ import json
 import os
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import polars as pl
+import pyarrow as pa
 
+from pipelines.ingest.columns import array
 from pipelines.ingest.config import IngestConfig, TopicMap, load_topic_map
 from pipelines.ingest.convert import Converter, make_converter
-from pipelines.ingest.decode import Decoder, make_decoder
+from pipelines.ingest.decode import Decoder, make_decoder, make_field_decoder
 from pipelines.ingest.detect import hash_files, log_files, log_id_of, open_log
 from pipelines.ingest.errors import IngestError, NotALogError, UnsupportedEncodingError
 from pipelines.ingest.progress import IngestProgress
@@ -30,11 +32,15 @@ from pipelines.ingest.sink import TABLE_COLUMNS, Sink
 from pipelines.ingest.stream import ChannelInfo, LogSource
 from pipelines.ingest.topics import Assignment, resolve_topics
 from pipelines.version import PIPELINE_VERSION
-from storage import Lake
+from storage import Lake, schema_of
 
 __all__ = ["IngestResult", "ingest_log", "ingest_logs", "InternalIngestError"]
 
 _PROGRESS_EVERY = 4096
+
+
+#: a converted channel: decoder, the converter's feed taking what it decodes, the converter
+_Route = tuple[Decoder, Callable[[Any, int], None], Converter]
 
 
 class InternalIngestError(IngestError):
@@ -78,12 +84,12 @@ class _Router:
         self.sink = sink
         self.warnings = warnings
         self.converters: dict[str, Converter] = {}
-        self.routes: dict[int, tuple[Decoder, Converter] | None] = {}
+        self.routes: dict[int, _Route | None] = {}
         self._bad_topics: set[str] = set()
 
-    def add(self, ch: ChannelInfo) -> tuple[Decoder, Converter] | None:
+    def add(self, ch: ChannelInfo) -> _Route | None:
         a = self.assignments.get(ch.topic)
-        route: tuple[Decoder, Converter] | None = None
+        route: _Route | None = None
         if a is not None and ch.topic not in self._bad_topics:
             if ch.msgtype and ch.msgtype != a.msgtype:
                 self.warnings.append(
@@ -110,7 +116,13 @@ class _Router:
                             camera=a.camera,
                             accel_units=a.accel_units,
                         )
-                    route = (dec, conv)
+                    fields = conv.fields()
+                    fast = make_field_decoder(ch, a.msgtype, fields) if fields else None
+                    route = (
+                        (fast, conv.feed_fields, conv)
+                        if fast is not None
+                        else (dec, conv.feed, conv)
+                    )
         self.routes[ch.key] = route
         return route
 
@@ -142,9 +154,9 @@ def _stream(
             route = router.add(ch)
         if route is None:
             continue
-        dec, conv = route
+        dec, feed, conv = route
         try:
-            conv.feed(dec(data), t)
+            feed(dec(data), t)
         except Exception as e:  # a damaged payload: rosbags/numpy raise many types
             conv.failed(e)
     prog.update(source.bytes_total, n)
@@ -251,25 +263,28 @@ def _ingest(
             tx.write(
                 "logs",
                 log_id,
-                {
-                    "log_id": [log_id],
-                    "source_uri": [p.resolve().as_uri()],
-                    "sha256": [sha],
-                    "bytes": [nbytes],
-                    "start_ns": [lo],
-                    "end_ns": [hi],
-                    "n_messages": [n],
-                    "topics": [topics],
-                    "status": [status],
-                    "warnings": [warnings],
-                    "pipeline_version": [PIPELINE_VERSION],
-                    "ingested_at": [datetime.now(UTC)],
-                    "format": [source.format],
-                    "n_converted": [sum(rows.values())],
-                    "tables": [sorted(rows)],
-                    "metadata_json": [json.dumps(source.metadata, sort_keys=True)],
-                    "config_hash": [chash],
-                },
+                _row_table(
+                    "logs",
+                    {
+                        "log_id": [log_id],
+                        "source_uri": [p.resolve().as_uri()],
+                        "sha256": [sha],
+                        "bytes": [nbytes],
+                        "start_ns": [lo],
+                        "end_ns": [hi],
+                        "n_messages": [n],
+                        "topics": [topics],
+                        "status": [status],
+                        "warnings": [warnings],
+                        "pipeline_version": [PIPELINE_VERSION],
+                        "ingested_at": [datetime.now(UTC)],
+                        "format": [source.format],
+                        "n_converted": [sum(rows.values())],
+                        "tables": [sorted(rows)],
+                        "metadata_json": [json.dumps(source.metadata, sort_keys=True)],
+                        "config_hash": [chash],
+                    },
+                ),
             )
         return IngestResult(
             log_id=log_id,
@@ -284,6 +299,14 @@ def _ingest(
         )
     finally:
         source.close()
+
+
+def _row_table(table: str, columns: dict[str, list[Any]]) -> pa.Table:
+    """Columns of Python values as a table of ``table``'s types (no pandas import)."""
+    schema = schema_of(table)
+    return pa.Table.from_arrays(
+        [array(v, schema.field(name).type) for name, v in columns.items()], names=list(columns)
+    )
 
 
 class _Hasher:

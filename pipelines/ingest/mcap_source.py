@@ -16,7 +16,7 @@ import os
 import struct
 import zlib
 from collections.abc import Iterator
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import lz4.frame
 import zstandard
@@ -49,20 +49,22 @@ _SKIP = frozenset(
 )
 
 Msg = tuple[int, int, memoryview]
+#: events of the framing loop: (kind, offset, ...)
+_EV_CHUNK, _EV_MESSAGE, _EV_META, _EV_HEADER, _EV_CUT, _EV_TOO_BIG, _EV_END = range(7)
 
 
 class _Corrupt(Exception):
     pass
 
 
-def _decompress(compression: str, data: memoryview, size: int, complete: bool) -> bytes:
+def _decompress(compression: str, data: memoryview, size: int, complete: bool) -> memoryview:
     """Inflate a chunk's records (at most ``size`` bytes); a cut chunk inflates what it can."""
     if compression == "":
-        return bytes(data[:size])
+        return memoryview(bytes(data[:size]))
     if compression == "zstd":
         if complete:
             with zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True) as r:
-                return r.read(size)
+                return memoryview(r.read(size))
         # partial input: decompress what the blocks before the cut hold
         out = bytearray()
         obj = zstandard.ZstdDecompressor().decompressobj()
@@ -74,15 +76,15 @@ def _decompress(compression: str, data: memoryview, size: int, complete: bool) -
                 break
             if len(out) >= size:
                 break
-        return bytes(out[:size])
+        return memoryview(bytes(out[:size]))
     if compression == "lz4":
         d = lz4.frame.LZ4FrameDecompressor()
         try:
-            return bytes(d.decompress(data, max_length=size))
+            return memoryview(d.decompress(data, max_length=size))
         except RuntimeError:
             if complete:
                 raise
-            return b""
+            return memoryview(b"")
     raise _Corrupt(f"unsupported chunk compression {compression!r}")
 
 
@@ -100,6 +102,7 @@ class McapSource(LogSource):
             super().__init__(path=str(getattr(path, "name", "<stream>")), format="mcap")
             self._f = path
         self._max = max_record_bytes
+        self._rbuf = bytearray()
         self.bytes_total = self._f.seek(0, io.SEEK_END)
         self._f.seek(0)
         if self._f.read(8) != MCAP_MAGIC:
@@ -213,66 +216,105 @@ class McapSource(LogSource):
         self.warnings.append(f"log truncated or damaged at byte {pos} ({why}); read up to there")
 
     def _walk(self, scan: bool) -> Iterator[Msg]:
+        """Apply the framing loop's events in file order (all state changes happen here)."""
+        for ev in self._events(scan):
+            kind, pos = ev[0], ev[1]
+            self.bytes_done = pos
+            if kind == _EV_CHUNK:
+                buf, err, complete = ev[2], ev[3], ev[4]
+                if buf is None:
+                    if complete:
+                        self.partial = True
+                        self.warnings.append(f"chunk at offset {pos} skipped: {err}")
+                elif scan:
+                    self._chunk_scan(buf, pos)
+                else:
+                    yield from self._chunk(buf, pos, complete)
+            elif kind == _EV_MESSAGE:
+                yield ev[2], ev[3], ev[4]
+            elif kind == _EV_META:
+                self._meta_record(ev[2], ev[3], pos)
+            elif kind == _EV_HEADER:
+                body = ev[2]
+                try:
+                    n = struct.unpack_from("<I", body, 0)[0]
+                    self.profile = bytes(body[4 : 4 + n]).decode("utf-8", "replace")
+                except struct.error:
+                    pass
+            elif kind == _EV_CUT:
+                self._cut(pos, ev[2])
+            elif kind == _EV_TOO_BIG:
+                self.partial = True
+                self.warnings.append(ev[2])
+            else:  # _EV_END
+                return
+
+    def _events(self, scan: bool) -> Iterator[tuple[Any, ...]]:
+        """The framing loop: reads top-level records (every length checked against the bytes
+        that exist) and inflates chunks; reads the file, changes nothing else."""
         f, size = self._f, self.bytes_total
         f.seek(8)
         pos = 8
         first = True
         while True:
-            self.bytes_done = pos
             hdr = f.read(9)
             if len(hdr) < 9:
-                self._cut(pos, "end of file before the DataEnd record")
+                yield _EV_CUT, pos, "end of file before the DataEnd record"
                 return
             op, length = _HDR.unpack(hdr)
             if first and op != Opcode.HEADER:
-                self._cut(pos, f"first record has opcode {op:#x}, not Header")
+                yield _EV_CUT, pos, f"first record has opcode {op:#x}, not Header"
                 return
             first = False
             remaining = size - pos - 9
             if length > remaining:
-                if op == Opcode.CHUNK and not scan:
-                    yield from self._chunk(memoryview(f.read(remaining)), pos, complete=False)
-                elif op == Opcode.CHUNK:
-                    self._chunk_scan(memoryview(f.read(remaining)), pos, complete=False)
-                self._cut(pos, f"{_opname(op)} record of {length} bytes, {remaining} left")
+                if op == Opcode.CHUNK:
+                    body = memoryview(f.read(remaining))
+                    yield _EV_CHUNK, pos, *self._inflate(body, complete=False), False
+                yield _EV_CUT, pos, f"{_opname(op)} record of {length} bytes, {remaining} left"
                 return
             if op in (Opcode.DATA_END, Opcode.FOOTER):
-                self.bytes_done = size
+                yield _EV_END, size
                 return
             if op in _SKIP or op not in _KNOWN or length > self._max:
                 if length > self._max and op not in _SKIP:
-                    self.partial = True
-                    self.warnings.append(
+                    yield (
+                        _EV_TOO_BIG,
+                        pos,
                         f"{_opname(op)} record at offset {pos} of {length} bytes exceeds "
-                        f"max_record_bytes={self._max}; skipped"
+                        f"max_record_bytes={self._max}; skipped",
                     )
                 f.seek(length, io.SEEK_CUR)
             elif op == Opcode.MESSAGE:
                 if scan:
                     f.seek(length, io.SEEK_CUR)
                 else:
-                    body = f.read(length)
+                    record = f.read(length)
                     if length >= _MSG.size:
-                        cid, _seq, t, _pt = _MSG.unpack_from(body, 0)
-                        yield cid, t, memoryview(body)[_MSG.size :]
+                        cid, _seq, t, _pt = _MSG.unpack_from(record, 0)
+                        yield _EV_MESSAGE, pos, cid, t, memoryview(record)[_MSG.size :]
             elif op == Opcode.CHUNK:
-                chunk = memoryview(f.read(length))
-                if scan:
-                    self._chunk_scan(chunk, pos, complete=True)
-                else:
-                    yield from self._chunk(chunk, pos, complete=True)
+                yield _EV_CHUNK, pos, *self._inflate(self._read_reused(length), True), True
             elif op == Opcode.HEADER:
-                body = f.read(length)
-                try:
-                    n = struct.unpack_from("<I", body, 0)[0]
-                    self.profile = body[4 : 4 + n].decode("utf-8", "replace")
-                except struct.error:
-                    pass
+                yield _EV_HEADER, pos, f.read(length)
             else:  # schema, channel, metadata
-                self._meta_record(op, memoryview(f.read(length)), pos)
+                yield _EV_META, pos, op, memoryview(f.read(length))
             pos += 9 + length
 
-    def _inflate(self, body: memoryview, offset: int, complete: bool) -> memoryview | None:
+    def _read_reused(self, n: int) -> memoryview:
+        """The next ``n`` bytes in a buffer reused from record to record (fewer fresh pages);
+        valid until the next call, so what outlives it is copied (``_inflate`` does)."""
+        readinto = getattr(self._f, "readinto", None)
+        if readinto is None:  # a minimal file object
+            return memoryview(self._f.read(n))
+        if len(self._rbuf) < n:
+            self._rbuf = bytearray(max(n, 2 * len(self._rbuf)))
+        mv = memoryview(self._rbuf)[:n]
+        got = readinto(mv)
+        return mv[: got or 0]
+
+    def _inflate(self, body: memoryview, complete: bool) -> tuple[memoryview | None, str]:
+        """(the chunk's records, "") or (None, why it is unusable)."""
         try:
             _t0, _t1, usize, crc, clen = _CHUNK.unpack_from(body, 0)
             p = _CHUNK.size
@@ -295,17 +337,11 @@ class McapSource(LogSource):
                     raise _Corrupt(f"inflated to {len(out)} bytes, header says {usize}")
                 if crc != 0 and (got := zlib.crc32(out)) != crc:
                     raise _Corrupt(f"CRC mismatch: expected {crc:#010x}, computed {got:#010x}")
-            return memoryview(out)
+            return out, ""
         except Exception as e:
-            if complete:
-                self.partial = True
-                self.warnings.append(f"chunk at offset {offset} skipped: {_why(e)}")
-            return None
+            return None, _why(e)
 
-    def _chunk(self, body: memoryview, offset: int, complete: bool) -> Iterator[Msg]:
-        buf = self._inflate(body, offset, complete)
-        if buf is None:
-            return
+    def _chunk(self, buf: memoryview, offset: int, complete: bool) -> Iterator[Msg]:
         pos, n = 0, len(buf)
         unpack_hdr, unpack_msg, msz = _HDR.unpack_from, _MSG.unpack_from, _MSG.size
         while pos + 9 <= n:
@@ -324,10 +360,7 @@ class McapSource(LogSource):
             self.partial = True
             self.warnings.append(f"chunk at offset {offset}: damaged record at {pos}; rest skipped")
 
-    def _chunk_scan(self, body: memoryview, offset: int, complete: bool) -> None:
-        buf = self._inflate(body, offset, complete)
-        if buf is None:
-            return
+    def _chunk_scan(self, buf: memoryview, offset: int) -> None:
         pos, n = 0, len(buf)
         while pos + 9 <= n:
             op, length = _HDR.unpack_from(buf, pos)
