@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import os
+import shutil
 import struct
 from pathlib import Path
 
@@ -77,6 +78,34 @@ def test_truncated_logs_ingest_as_partial(tmp_path: Path) -> None:
         assert any("truncated" in w for w in r.warnings)
         row = Lake(tmp_path / "lake").read("logs", r.log_id).row(0, named=True)
         assert row["status"] == "partial" and row["n_messages"] == r.n_messages
+
+
+_SLICES = 4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("part", range(_SLICES))
+def test_every_truncation_offset_ingests_exactly_what_is_complete(
+    part: int, tmp_path: Path
+) -> None:
+    """The whole ingest path (stream, converters, lake) at every cut offset of a tiny log:
+    never an exception other than the clear IngestError of a file too short to be a log, and
+    ``logs.n_messages`` is exactly the complete messages before the cut. Split in slices so
+    that pytest-xdist spreads the ~6 k ingests over the workers."""
+    full = write_mcap(tmp_path / "full.mcap", _small(), chunked=False).read_bytes()
+    ends = [end for op, _s, end in records(full) if op == MSG]
+    cut = tmp_path / "cut.mcap"
+    for off in range(part, len(full), _SLICES):
+        cut.write_bytes(full[:off])
+        lake = tmp_path / f"lake{off}"  # one lake per cut: each cut is a different log
+        if off < len(MCAP_MAGIC):
+            with pytest.raises(NotALogError):
+                ingest_log(cut, lake)
+            continue
+        r = ingest_log(cut, lake)
+        assert (r.status, r.n_messages) == ("partial", sum(1 for e in ends if e <= off)), off
+        assert Lake(lake).read("logs")["n_messages"].to_list() == [r.n_messages], off
+        shutil.rmtree(lake)
 
 
 @pytest.mark.parametrize("compression", ["zstd", "lz4"])
