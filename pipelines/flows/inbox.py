@@ -1,8 +1,10 @@
 """The inbox: a folder where robot logs are dropped; each is identified by its SHA-256.
 
-Drop a log atomically (copy to a dot-name or ``*.part``/``*.tmp``, then rename): such names
-are ignored until renamed. Hashes are remembered per (path, size, mtime) in the state folder,
-so a large inbox is not re-read on every scheduled run.
+A log is a file (MCAP, ROS 1 bag, rosbag2 SQLite) or a rosbag2 folder (``metadata.yaml``
+beside its ``.db3``/``.mcap`` files), hashed as ingest hashes it, so the inbox's log id is
+the lake's. Drop a log atomically (copy to a dot-name or ``*.part``/``*.tmp``, then rename):
+such names are ignored until renamed. Hashes are remembered per (path, size, mtime) in the
+state folder, so a large inbox is not re-read on every scheduled run.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipelines.flows.errors import InboxError
-from pipelines.flows.keys import file_sha256, log_id_of
+from pipelines.flows.keys import log_id_of
+from pipelines.ingest.detect import hash_files, log_files
 
 __all__ = ["InboxLog", "LOG_SUFFIXES", "scan_inbox"]
 
@@ -24,7 +27,7 @@ _SKIP_SUFFIXES = (".part", ".tmp", ".partial")
 
 @dataclass(frozen=True)
 class InboxLog:
-    """One log file in the inbox."""
+    """One log in the inbox (a file or a rosbag2 folder; ``bytes``: its files' total)."""
 
     path: str
     sha256: str
@@ -43,7 +46,8 @@ def _load(cache: Path | None) -> dict[str, list[object]]:
 
 
 def scan_inbox(inbox: str | Path, *, cache: Path | None = None) -> list[InboxLog]:
-    """Every log file directly in ``inbox`` (sorted by name), with its SHA-256 and log id."""
+    """Every log directly in ``inbox`` (files and rosbag2 folders, sorted by name), with its
+    SHA-256 and log id."""
     root = Path(inbox)
     if not root.is_dir():
         raise InboxError(f"inbox {root}: no such folder")
@@ -56,19 +60,23 @@ def scan_inbox(inbox: str | Path, *, cache: Path | None = None) -> list[InboxLog
         raise InboxError(f"inbox {root}: cannot list: {e.strerror}") from None
     for p in entries:
         name = p.name
-        if name.startswith(".") or name.endswith(_SKIP_SUFFIXES) or not p.is_file():
+        if name.startswith(".") or name.endswith(_SKIP_SUFFIXES):
             continue
-        if not name.endswith(LOG_SUFFIXES):
+        if p.is_dir():
+            if not (p / "metadata.yaml").is_file():
+                continue
+        elif not (p.is_file() and name.endswith(LOG_SUFFIXES)):
             continue
-        st = p.stat()
+        files = log_files(p)
+        stats = [f.stat() for f in files]
+        size = sum(st.st_size for st in stats)
+        mtime = max(st.st_mtime_ns for st in stats)
         ap = str(p.resolve())
         prev = known.get(ap)
-        if prev and prev[0] == st.st_size and prev[1] == st.st_mtime_ns:
-            sha = str(prev[2])
-        else:
-            sha = file_sha256(p)
-        seen[ap] = [st.st_size, st.st_mtime_ns, sha]
-        out.append(InboxLog(ap, sha, log_id_of(sha), st.st_size))
+        unchanged = prev is not None and prev[0] == size and prev[1] == mtime
+        sha = str(prev[2]) if prev is not None and unchanged else hash_files(files)
+        seen[ap] = [size, mtime, sha]
+        out.append(InboxLog(ap, sha, log_id_of(sha), size))
     if cache is not None and seen != known:
         cache.parent.mkdir(parents=True, exist_ok=True)
         tmp = cache.with_suffix(f".{os.getpid()}.tmp")

@@ -5,6 +5,7 @@ from __future__ import annotations
 from datetime import timedelta
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -112,3 +113,40 @@ def test_report_markdown_counts_states() -> None:
     assert "1 task(s) did work, 1 cached, 1 failed" in md
     assert "| ingest | `bad` | Failed | no | log x: not a robot log |" in md
     assert Completed().name == "Completed"
+
+
+def test_scan_inbox_takes_rosbag2_folders_with_ingests_id(tmp_path: Path) -> None:
+    from rosbags.rosbag2 import StoragePlugin
+    from rosbags.rosbag2 import Writer as Writer2
+    from rosbags.typesys import Stores, get_typestore
+
+    from pipelines.ingest import ingest_log
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    inbox = tmp_path / "inbox"
+    inbox.mkdir()
+    bag = inbox / "dive1"
+    imu_t = "sensor_msgs/msg/Imu"
+    Imu = store.types[imu_t]
+    Header, Time = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    Quat, Vec = (
+        store.types["geometry_msgs/msg/Quaternion"],
+        store.types["geometry_msgs/msg/Vector3"],
+    )
+    with Writer2(bag, version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
+        conn = w.add_connection("/imu", imu_t, typestore=store)
+        for i in range(5):
+            t = 1_000_000_000 + i * 10_000_000
+            cov = np.zeros(9)
+            msg = Imu(Header(Time(t // 10**9, t % 10**9), "base_link"), Quat(0, 0, 0, 1), cov,
+                      Vec(0, 0, 0), cov, Vec(0, 0, 9.8), cov)  # fmt: skip
+            w.write(conn, t, store.serialize_cdr(msg, imu_t))
+    (inbox / "dive2.part").mkdir()  # a folder still being copied
+    (inbox / "dive2.part" / "metadata.yaml").write_text("half")
+    (inbox / "photos").mkdir()  # not a bag
+    logs = scan_inbox(inbox, cache=tmp_path / "state" / "hashes.json")
+    assert [Path(lg.path).name for lg in logs] == ["dive1"]
+    r = ingest_log(bag, tmp_path / "lake")
+    assert logs[0].log_id == r.log_id and logs[0].bytes == sum(
+        f.stat().st_size for f in bag.iterdir()
+    )
