@@ -74,6 +74,13 @@ def register(app: typer.Typer) -> None:
                     f"{m.ape_max_m:.2f}", f"{m.rpe_rmse_m:.3f}", f"{100 * m.depth_rmse_m:.1f}",
                 )  # fmt: skip
             console.print(t)
+            sc = ev.scale
+            console.print(
+                f"VO scale vs truth (scale from {sc.source}): {sc.n_tracked} tracked keyframes, "
+                f"{sc.estimated_frac:.0%} with an estimate; within 5 %: {sc.within_5pct_all:.1%} "
+                f"of tracked, {sc.within_5pct_estimated:.1%} of estimated; |error| median "
+                f"{100 * sc.abs_err_median:.1f} %, p95 {100 * sc.abs_err_p95:.1f} %"
+            )
             console.print(
                 f"distance {ev.metrics[0].distance_m:.1f} m; plot {ev.plot}; "
                 f"table in lake meta odometry_eval/{ev.log_id}"

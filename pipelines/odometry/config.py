@@ -42,7 +42,8 @@ class VOConfig(_Frozen):
 
 
 class ScaleConfig(_Frozen):
-    """Sonar scale s = statistic of |p| over the cone / r (units per metre), per keyframe."""
+    """Sonar scale s = statistic of |p| over the cone / r (units per metre), per keyframe, then
+    smoothed over ``horizon`` estimates carried into one unit (scale.py)."""
 
     half_angle_deg: float = Field(30.0, gt=0, lt=90)
     min_cone_points: int = Field(5, ge=1)
@@ -52,6 +53,22 @@ class ScaleConfig(_Frozen):
     nearest_percentile: float = Field(0.0, ge=0, le=100)
     #: a keyframe takes the sonar range interpolated between readings at most this far away
     max_sonar_gap_s: float = Field(0.15, gt=0)
+    #: estimate at keyframe k from the points of pairs k and k+1 (both see keyframe k)
+    both_pairs: bool = False
+    #: tracks shared by consecutive pairs needed for their unit ratio (scale.pair_ratios)
+    min_shared_tracks: int = Field(10, ge=3)
+    #: estimates smoothed over, each carried into the keyframe's unit through the pairs' unit
+    #: ratios (the paper's H = 10); 1: none. Default 1: on two 10-minute surge logs
+    #: both_pairs + horizon 30 + shorth put 98.7 % / 95.3 % of tracked keyframes within 5 % of
+    #: the true scale (per-pair: 88.0 % / 81.0 %) but raised the graph's ATE from 0.43 % /
+    #: 0.56 % to 1.44 % / 0.67 % of the distance (keyframe states; see the issue-4 report)
+    horizon: int = Field(1, ge=1)
+    #: 'mean' (the paper's), 'median' or 'shorth' (robust, scale.smooth_scales)
+    statistic: Literal["mean", "median", "shorth"] = "shorth"
+    #: log-distance (about a fraction) from the shorth within which an estimate supports it
+    inlier_tol: float = Field(0.04, gt=0)
+    #: fewer supporting estimates in the window: no scale for that keyframe (NaN, speed prior)
+    min_support: int = Field(5, ge=1)
 
 
 class GraphConfig(_Frozen):

@@ -26,7 +26,14 @@ from numpy.typing import NDArray
 from pipelines.odometry.geometry import quat_from_matrix
 from pipelines.odometry.prepare import gyro_rotation
 
-__all__ = ["TrajectoryMetrics", "trajectory", "evaluate", "vo_only_track"]
+__all__ = [
+    "ScaleAccuracy",
+    "TrajectoryMetrics",
+    "scale_accuracy",
+    "trajectory",
+    "evaluate",
+    "vo_only_track",
+]
 
 F64 = NDArray[np.float64]
 
@@ -130,3 +137,70 @@ def vo_only_track(
             p[k] = p[k - 1]
             r[k] = r[k - 1] @ gyro_rotation(imu_t, gyro, float(t[k - 1]), float(t[k]))
     return p, quat_from_matrix(r)
+
+
+@dataclass(frozen=True)
+class ScaleAccuracy:
+    """Per-keyframe VO scale against the truth over the tracked keyframes of one log.
+
+    The true scale of pair k is ``1 / |c_k - c_{k-1}|`` (units per metre: each pair's unit is
+    its own baseline, vo.py), ``c`` the true camera position at the keyframe times (the body
+    origin: docs/conventions.md puts the cameras there). Error = ``s_est / s_true - 1``.
+    ``within_5pct_all``: fraction of the tracked keyframes whose estimate is within 5 % (a
+    keyframe without an estimate counts as not within); ``within_5pct_estimated``: the same
+    over the keyframes with an estimate; ``estimated_frac``: tracked keyframes with one.
+    Median and 95th percentile of |error| are over the keyframes with an estimate.
+    """
+
+    n_tracked: int
+    n_estimated: int
+    estimated_frac: float
+    within_5pct_all: float
+    within_5pct_estimated: float
+    abs_err_median: float
+    abs_err_p95: float
+    source: str = "sonar"
+
+    def as_dict(self) -> dict[str, float | int | str]:
+        return asdict(self)
+
+
+def true_scales(kf_t_s: F64, gt_t_s: F64, gt_p: F64) -> F64:
+    """1 / true baseline (1/m) of each keyframe pair k-1 -> k (row 0 NaN); positions linear
+    between ground-truth samples (times in s, positions world metres)."""
+    c = np.stack([np.interp(kf_t_s, gt_t_s, gt_p[:, j]) for j in range(3)], axis=1)
+    base = np.r_[np.nan, np.linalg.norm(np.diff(c, axis=0), axis=1)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out: F64 = np.where(base > 0, 1.0 / base, np.nan)
+    return out
+
+
+def scale_accuracy(
+    kf_t_s: F64,
+    tracked: NDArray[np.bool_],
+    scale_est: F64,
+    gt_t_s: F64,
+    gt_p: F64,
+    *,
+    tol: float = 0.05,
+    source: str = "sonar",
+) -> ScaleAccuracy:
+    """How well ``scale_est`` (units per metre, per keyframe) matches the true scale wherever
+    VO tracked (see :class:`ScaleAccuracy`)."""
+    truth = true_scales(kf_t_s, gt_t_s, gt_p)
+    tr = np.asarray(tracked, bool) & np.isfinite(truth)
+    est = np.asarray(scale_est, dtype=float)
+    has = tr & np.isfinite(est) & (est > 0)
+    err = np.abs(est[has] / truth[has] - 1.0)
+    n_tr, n_est = int(tr.sum()), int(has.sum())
+    nan = float("nan")
+    return ScaleAccuracy(
+        n_tracked=n_tr,
+        n_estimated=n_est,
+        estimated_frac=n_est / n_tr if n_tr else nan,
+        within_5pct_all=float(np.sum(err <= tol)) / n_tr if n_tr else nan,
+        within_5pct_estimated=float(np.mean(err <= tol)) if n_est else nan,
+        abs_err_median=float(np.median(err)) if n_est else nan,
+        abs_err_p95=float(np.percentile(err, 95)) if n_est else nan,
+        source=source,
+    )

@@ -15,7 +15,14 @@ from evo.core.trajectory import PoseTrajectory3D
 
 from pipelines.odometry.config import OdometryConfig
 from pipelines.odometry.errors import OdometryError
-from pipelines.odometry.evaluation import TrajectoryMetrics, evaluate, trajectory, vo_only_track
+from pipelines.odometry.evaluation import (
+    ScaleAccuracy,
+    TrajectoryMetrics,
+    evaluate,
+    scale_accuracy,
+    trajectory,
+    vo_only_track,
+)
 from pipelines.odometry.geometry import R_BC_DOWN, matrix_from_quat, quat_from_matrix
 from pipelines.odometry.graph import GraphInputs
 from pipelines.odometry.plots import plot_trajectories
@@ -26,7 +33,7 @@ from pipelines.odometry.prepare import (
     interp_rows,
     interpolate_states,
 )
-from pipelines.odometry.scale import keyframe_scales, sonar_at
+from pipelines.odometry.scale import sonar_at, vo_scales
 from pipelines.odometry.solvers import GraphSolution, solve, solve_batch
 from pipelines.odometry.vo import VisualOdometry, VOKeyframes, decode_gray
 from pipelines.version import PIPELINE_VERSION
@@ -155,6 +162,7 @@ def _vo_from_table(df: pl.DataFrame) -> tuple[VOKeyframes, np.ndarray, np.ndarra
         r_cam=np.einsum("ji,njk,kl->nil", R_BC_DOWN, r_b, R_BC_DOWN),
         t_cam=t_b @ R_BC_DOWN,
         points=[np.zeros((0, 3)) for _ in range(df.height)],
+        point_ids=[np.zeros(0, np.int64) for _ in range(df.height)],
     )
     raw = (
         df["scale_raw"].fill_null(np.nan).to_numpy()
@@ -319,13 +327,22 @@ def prepare_log(lake: Lake, log_id: str, cfg: OdometryConfig) -> PreparedLog:
             sv = sonar.filter(pl.col("valid") & pl.col("range_m").is_finite())
             r_kf = sonar_at(kf_s, _ns_to_s(sv["t_ns"].to_numpy(), t0), sv["range_m"].to_numpy(),
                             cfg.scale.max_sonar_gap_s)  # fmt: skip
-            scale_raw = keyframe_scales(kf.points, kf.tracked, r_kf, cfg.scale)
+            scale_raw, scale_s = vo_scales(kf, r_kf, cfg.scale)
             scale_source = "sonar"
+            n_tr = int(kf.tracked.sum())
+            n_none = int((kf.tracked & ~np.isfinite(scale_s)).sum())
+            if n_none:
+                warnings.append(
+                    f"log {log_id}: {n_none} of {n_tr} tracked VO pairs have no sonar scale "
+                    "(no valid range, too few cone points or too little agreement in the "
+                    f"smoothing window of {cfg.scale.horizon}); the graph bridges them with the "
+                    "speed prior"
+                )
         else:
             scale_raw = np.full(len(kf), np.nan)
+            scale_s = scale_raw.copy()
             scale_source = "speed prior"
             warnings.append(f"log {log_id}: no valid sonar; VO scale from the speed prior")
-        scale_s = scale_raw.copy()
         if scale_source == "speed prior":
             # units (one baseline) per metre if the robot moved at the thrust speed
             dts = np.r_[np.nan, np.diff(kf_s)]
@@ -431,6 +448,7 @@ class LogEval:
     log_id: str
     metrics: tuple[TrajectoryMetrics, ...]
     plot: str
+    scale: ScaleAccuracy
     alignment: str = "origin (horizontal shift to the ground truth's start; no rotation/scale)"
 
 
@@ -453,7 +471,13 @@ def _pose_traj(df: pl.DataFrame, t0: int, name: str) -> PoseTrajectory3D:
 def _eval_log(lake: Lake, log_id: str, out: Path, cfg: OdometryConfig) -> LogEval:
     prep = prepare_log(lake, log_id, cfg)
     t0, inp = prep.t0, prep.inputs
-    gt = _pose_traj(lake.read("ground_truth", log_id), t0, "ground_truth")
+    gt_df = lake.read("ground_truth", log_id)
+    gt = _pose_traj(gt_df, t0, "ground_truth")
+    scale = scale_accuracy(
+        _ns_to_s(prep.kf.t_ns, t0), prep.kf.tracked, prep.scale_est,
+        _ns_to_s(gt_df["t_ns"].to_numpy(), t0), gt_df.select("x", "y", "z").to_numpy(),
+        source=prep.scale_source,
+    )  # fmt: skip
     trajs: dict[str, PoseTrajectory3D] = {}
     if lake.has("poses", log_id):
         poses = lake.read("poses", log_id).filter(pl.col("kind") == "rate")
@@ -477,7 +501,7 @@ def _eval_log(lake: Lake, log_id: str, out: Path, cfg: OdometryConfig) -> LogEva
     out.mkdir(parents=True, exist_ok=True)
     plot = out / f"odometry_{log_id}.png"
     plot_trajectories(aligned, gt, plot, title=f"log {log_id}")
-    ev = LogEval(log_id, tuple(results), str(plot))
+    ev = LogEval(log_id, tuple(results), str(plot), scale)
     lake.write_meta(
         f"odometry_eval/{log_id}",
         {
@@ -488,6 +512,7 @@ def _eval_log(lake: Lake, log_id: str, out: Path, cfg: OdometryConfig) -> LogEva
             "plot": str(plot),
             "pipeline_version": PIPELINE_VERSION,
             "metrics": {m.name: m.as_dict() for m in results},
+            "scale_accuracy": scale.as_dict(),
         },
     )
     return ev

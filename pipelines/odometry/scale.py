@@ -3,15 +3,19 @@
 ``s_hat_t = mean_{p in S_t} |p| / r_t`` with ``S_t`` the triangulated points (camera frame,
 odometry units) within the sonar cone ``arccos(p.z / |p|) <= alpha`` and ``r_t`` the valid
 sonar range (m) at the keyframe's time. So s is **odometry units per metre**: metres = units / s.
-Every VO pair has its own unit (its baseline, see vo.py), so each keyframe's scale stands on its
-own: the paper's smoothing over H estimates needs one unit across keyframes, which scale
-chaining gave only with drift (and a trailing mean lags it); independent per-pair errors
-average out in the factor graph instead.
+
+Every VO pair has its own unit (its baseline, see vo.py). The paper smooths over H estimates in
+one unit; here each estimate is first carried into the unit of the keyframe it smooths through
+the pairs' unit ratios (:func:`pair_ratios`: tracks seen by two consecutive pairs are one scene
+point, measured 0.2-0.3 % median error per link on simulator logs), then the window (centred:
+offline there is no lag) is averaged robustly (:func:`smooth_scales`).
 
 The sonar returns the NEAREST terrain in its cone while the paper averages |p| over the cone:
 over flat ground at altitude h the cone mean is about 1.08 h (points uniform over the cone's
 footprint), so the paper's ratio overestimates s by several percent. ``estimator='nearest'``
 uses a low percentile of |p| instead, which models the sensor; 'paper' keeps the paper's mean.
+Where the nearest terrain carries no VO point (a textureless rock) the estimate is too high,
+never too low, for as long as the rock is in the cone: the robust window rejects such runs.
 """
 
 from __future__ import annotations
@@ -20,8 +24,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipelines.odometry.config import ScaleConfig
+from pipelines.odometry.vo import VOKeyframes
 
-__all__ = ["cone_points", "keyframe_scales", "scale_estimate", "sonar_at"]
+__all__ = [
+    "cone_points",
+    "cone_points_both_pairs",
+    "keyframe_scales",
+    "pair_ratios",
+    "scale_estimate",
+    "smooth_scales",
+    "sonar_at",
+    "vo_scales",
+]
 
 F64 = NDArray[np.float64]
 
@@ -80,3 +94,138 @@ def keyframe_scales(
     for k in np.flatnonzero(tracked):
         out[k] = scale_estimate(points[k], float(range_m[k]), cfg)
     return out
+
+
+def pair_ratios(
+    points: list[F64],
+    point_ids: list[NDArray[np.int64]],
+    tracked: NDArray[np.bool_],
+    r_cam: F64,
+    t_cam: F64,
+    min_shared: int = 10,
+) -> F64:
+    """Unit ratio ``rho[k] = s_k / s_{k-1}`` of consecutive tracked pairs (NaN elsewhere).
+
+    Pair k's points lie in camera k in units of pair k; pair k+1's points, moved into camera
+    k with pair k+1's motion (``x_k = r_cam[k+1] x_{k+1} + t_cam[k+1]``), are in units of pair
+    k+1. A track in both is one scene point, so its distance ratio is the ratio of the units:
+    the median of the log ratios over the shared tracks (at least ``min_shared``).
+    """
+    n = len(points)
+    out = np.full(n, np.nan)
+    for k in range(1, n - 1):
+        if not (tracked[k] and tracked[k + 1]):
+            continue
+        ia, ib = point_ids[k], point_ids[k + 1]
+        if len(ia) < min_shared or len(ib) < min_shared:
+            continue
+        common, ja, jb = np.intersect1d(ia, ib, assume_unique=True, return_indices=True)
+        if len(common) < min_shared:
+            continue
+        a = points[k][ja]
+        b = points[k + 1][jb] @ r_cam[k + 1].T + t_cam[k + 1]
+        da, db = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+        ok = (da > 0) & (db > 0) & (b[:, 2] > 0)
+        if ok.sum() < min_shared:
+            continue
+        out[k + 1] = float(np.exp(np.median(np.log(db[ok] / da[ok]))))
+    return out
+
+
+def _shorth_location(c: F64, tol: float) -> tuple[float, int]:
+    """Location of sorted-or-not log estimates ``c``: the shortest interval holding half of
+    them (the shorth), then the mean of those within ``tol`` of its midpoint-mean. Returns
+    (location, number of supporting estimates)."""
+    c = np.sort(c)
+    n = len(c)
+    m = max(int(np.ceil(0.5 * n)), 1)
+    if n <= 2:
+        v = float(np.median(c))
+    else:
+        w = c[m - 1 :] - c[: n - m + 1]
+        i = int(np.argmin(w))
+        v = float(np.mean(c[i : i + m]))
+    inl = c[np.abs(c - v) <= tol]
+    return (float(np.mean(inl)) if len(inl) else v), int(len(inl))
+
+
+def smooth_scales(
+    s_hat: F64,
+    rho: F64,
+    horizon: int = 10,
+    statistic: str = "shorth",
+    inlier_tol: float = 0.04,
+    min_support: int = 1,
+) -> F64:
+    """The paper's smoothing over ``horizon`` estimates, every estimate first carried into one
+    unit: ``s_hat[j]`` (units of pair j per metre) estimates pair k's scale as
+    ``s_hat[j] * prod(rho[j+1..k])`` (``rho``: :func:`pair_ratios`).
+
+    Offline the window is centred: the ``horizon`` estimates nearest to k (in keyframes) linked
+    to it by a chain of finite ratios. ``statistic``: 'mean' (the paper's) or 'median' of the
+    carried log estimates, or 'shorth' (the mean of the half of them in the shortest interval,
+    refined to those within ``inlier_tol`` in log): robust to the runs of estimates the sonar
+    spoils by ranging on a textureless rock no VO point lies on (always too high, for several
+    keyframes in a row). NaN where no estimate is linked or fewer than ``min_support``
+    estimates agree with the shorth.
+    """
+    n = len(s_hat)
+    out = np.full(n, np.nan)
+    ok_rho = np.isfinite(rho) & (rho > 0)
+    log_rho = np.where(ok_rho, np.log(np.where(ok_rho, rho, 1.0)), np.nan)
+    ok_s = np.isfinite(s_hat) & (s_hat > 0)
+    log_s = np.where(ok_s, np.log(np.where(ok_s, s_hat, 1.0)), np.nan)
+    start = 0
+    while start < n:  # runs of keyframes linked by finite ratios
+        end = start + 1
+        while end < n and np.isfinite(log_rho[end]):
+            end += 1
+        cum = np.r_[0.0, np.cumsum(log_rho[start + 1 : end])]  # log unit of k vs the run start
+        ls = log_s[start:end]
+        have = np.flatnonzero(np.isfinite(ls))
+        for i in range(end - start) if len(have) else ():
+            near = have[np.argsort(np.abs(have - i), kind="stable")[:horizon]]
+            c = ls[near] - cum[near]  # carried to the run start's unit
+            if statistic == "mean":
+                v, support = float(np.mean(c)), len(c)
+            elif statistic == "median":
+                v, support = float(np.median(c)), len(c)
+            else:
+                v, support = _shorth_location(c, inlier_tol)
+            if support >= min_support:
+                out[start + i] = float(np.exp(v + cum[i]))
+        start = end
+    return out
+
+
+def cone_points_both_pairs(kf: VOKeyframes, k: int, rho: F64) -> F64:
+    """Points in camera k in units of pair k: pair k's own and, where ``rho[k+1]`` links it,
+    pair k+1's moved into camera k and divided by ``rho[k+1]``. Pair k's points miss the
+    terrain that enters the image ahead (it was out of view at keyframe k-1); pair k+1 sees it.
+    """
+    pts = [kf.points[k]]
+    if k + 1 < len(kf) and np.isfinite(rho[k + 1]) and rho[k + 1] > 0:
+        nxt = kf.points[k + 1] @ kf.r_cam[k + 1].T + kf.t_cam[k + 1]
+        pts.append(nxt / rho[k + 1])
+    return np.vstack(pts)
+
+
+def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -> tuple[F64, F64]:  # noqa: B008
+    """Sonar scale of every tracked keyframe pair (units of that pair per metre).
+
+    Returns (raw, smoothed): raw = one estimate per keyframe (:func:`scale_estimate` over the
+    points of both pairs that see keyframe k, if ``cfg.both_pairs``), smoothed =
+    :func:`smooth_scales` over ``cfg.horizon`` estimates (raw again if ``cfg.horizon`` <= 1).
+    Both NaN where untracked or without an estimate.
+    """
+    rho = pair_ratios(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
+                      cfg.min_shared_tracks)  # fmt: skip
+    raw = np.full(len(kf), np.nan)
+    for k in np.flatnonzero(kf.tracked):
+        pts = cone_points_both_pairs(kf, int(k), rho) if cfg.both_pairs else kf.points[k]
+        raw[k] = scale_estimate(pts, float(range_m[k]), cfg)
+    if cfg.horizon <= 1:
+        return raw, raw.copy()
+    sm = smooth_scales(raw, rho, cfg.horizon, cfg.statistic, cfg.inlier_tol, cfg.min_support)
+    sm[~kf.tracked] = np.nan
+    return raw, sm

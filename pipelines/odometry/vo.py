@@ -13,9 +13,10 @@ is solved (t is orthogonal to (R x1) x x2 for every inlier; the sign from cheira
 removes the rotation error that otherwise biases the triangulated depths of a small-parallax
 pair; without one, recoverPose. Inliers are triangulated in the camera frame of the new
 keyframe. Each tracked pair has its own unit: ``|t_cam| = 1`` (the pair's baseline) and its
-points in baselines, so the metric scale of every pair comes from the sonar on its own (no
-scale chaining between pairs, which drifted by a factor 2 over 30 keyframes on the simulator's
-logs). ``tracked`` is False where the motion could not be estimated honestly (too few tracks,
+points in baselines, so the metric scale of every pair comes from the sonar (no scale chaining
+of the motion, which drifted by a factor 2 over 30 keyframes on the simulator's logs); the
+points keep their track ids so that scale.py can relate the units of neighbouring pairs for
+its smoothing window. ``tracked`` is False where the motion could not be estimated honestly (too few tracks,
 inliers or parallax): over sand VO says so.
 """
 
@@ -68,6 +69,9 @@ class VOKeyframes:
     r_cam: F64
     t_cam: F64
     points: list[F64] = field(default_factory=list)
+    #: track id of each row of ``points[k]`` (a track keeps its id across keyframes, so the
+    #: points of pairs k and k+1 with one id are one scene point seen in both units)
+    point_ids: list[I64] = field(default_factory=list)
 
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
@@ -93,7 +97,7 @@ class VisualOdometry:
         self._kf_t: int | None = None
         self._segment = -1
         self._last_tracked = False
-        self._rows: list[tuple[int, int, bool, int, int, int, F64, F64, F64]] = []
+        self._rows: list[tuple[int, int, bool, int, int, int, F64, F64, F64, I64]] = []
 
     # -- features -------------------------------------------------------------------
     def _detect(self, img: NDArray[np.uint8]) -> None:
@@ -169,7 +173,7 @@ class VisualOdometry:
         c = self.cfg
         n = len(self._pts)
         eye, zero, empty = np.eye(3), np.zeros(3), np.zeros((0, 3))
-        row = (t_ns, frame_idx, False, n, 0, -1, eye, zero, empty)
+        row = (t_ns, frame_idx, False, n, 0, -1, eye, zero, empty, np.zeros(0, np.int64))
         if not first and n >= c.min_tracks and parallax >= 0.5 * c.min_parallax_px:
             prior = (
                 self.rotation_prior(self._kf_t, t_ns)
@@ -178,10 +182,10 @@ class VisualOdometry:
             )
             res = self._motion(prior)
             if res is not None:
-                r_cam, t_cam, pts_k, _, n_in = res
+                r_cam, t_cam, pts_k, ids_k, n_in = res
                 if not self._last_tracked:
                     self._segment += 1
-                row = (t_ns, frame_idx, True, n, n_in, self._segment, r_cam, t_cam, pts_k)
+                row = (t_ns, frame_idx, True, n, n_in, self._segment, r_cam, t_cam, pts_k, ids_k)
         self._last_tracked = bool(row[2])
         self._rows.append(row)
         self._kf_t = t_ns
@@ -247,6 +251,7 @@ class VisualOdometry:
             r_cam=np.array([r[6] for r in rows], float).reshape(-1, 3, 3),
             t_cam=np.array([r[7] for r in rows], float).reshape(-1, 3),
             points=[r[8] for r in rows],
+            point_ids=[r[9] for r in rows],
         )
 
 
