@@ -58,10 +58,19 @@ def save_checkpoint(
     model_state: dict[str, Tensor],
     optim_state: dict[str, Any],
     meta: dict[str, Any],
+    extra: dict[str, dict[str, Tensor]] | None = None,
 ) -> None:
     """Model and optimiser state (tensors under ``model.*`` / ``optim.<param>.<key>``), the
-    optimiser's param groups and scalars and ``meta`` in the JSON metadata; atomic."""
+    optimiser's param groups and scalars and ``meta`` in the JSON metadata; atomic.
+
+    ``extra`` holds further state dicts by name (e.g. ``{"best": weights}``), stored under
+    ``<name>.*`` in the same file so that they and the rest change together.
+    """
     tensors = {f"model.{k}": v for k, v in model_state.items()}
+    for name, st in (extra or {}).items():
+        if name in ("model", "optim") or "." in name:
+            raise ValueError(f"extra state name {name!r} is reserved or has a dot")
+        tensors.update({f"{name}.{k}": v for k, v in st.items()})
     scalars: dict[str, dict[str, Any]] = {}
     for pid, st in optim_state["state"].items():
         for k, v in st.items():
@@ -76,16 +85,25 @@ def save_checkpoint(
     tmp.replace(p)
 
 
-def load_checkpoint(path: str | Path) -> tuple[dict[str, Tensor], dict[str, Any], dict[str, Any]]:
-    """(model state, optimiser state dict, meta) from :func:`save_checkpoint`'s file."""
+def load_checkpoint(
+    path: str | Path,
+) -> tuple[dict[str, Tensor], dict[str, Any], dict[str, Any], dict[str, dict[str, Tensor]]]:
+    """(model state, optimiser state dict, meta, extra state dicts by name) from
+    :func:`save_checkpoint`'s file."""
     tensors, doc = _load(Path(path))
-    model = {k[6:]: v for k, v in tensors.items() if k.startswith("model.")}
+    model: dict[str, Tensor] = {}
+    extra: dict[str, dict[str, Tensor]] = {}
     state: dict[int, dict[str, Any]] = {}
     for k, v in tensors.items():
-        if k.startswith("optim."):
-            _, pid, name = k.split(".", 2)
+        head, _, rest = k.partition(".")
+        if head == "model":
+            model[rest] = v
+        elif head == "optim":
+            pid, name = rest.split(".", 1)
             state.setdefault(int(pid), {})[name] = v
+        else:
+            extra.setdefault(head, {})[rest] = v
     for pid, sc in doc.pop("optim_scalars", {}).items():
         state.setdefault(int(pid), {}).update(sc)
     optim = {"state": state, "param_groups": doc.pop("param_groups", [])}
-    return model, optim, doc
+    return model, optim, doc, extra

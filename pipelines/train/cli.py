@@ -52,7 +52,14 @@ def _train(
         f"[bold]{s.run_id}[/bold] ({s.kind}) -> {s.run_dir}\n"
         f"  {s.n_train} train / {s.n_val} val samples, {s.epochs_done} epochs, {s.steps} steps, "
         f"{s.images_per_s:.0f} img/s x {s.world_size} process(es)\n"
-        f"  val accuracy yaw {s.val_acc_yaw:.3f}, pitch {s.val_acc_pitch:.3f}"
+        + (
+            f"  model: epoch {s.selected_epoch + 1} (optim.select)"
+            + (" (stopped early: optim.patience)" if s.stopped_early else "")
+            + "\n"
+            if s.selected_epoch >= 0
+            else ""
+        )
+        + f"  val accuracy yaw {s.val_acc_yaw:.3f}, pitch {s.val_acc_pitch:.3f}"
         + (f"\n  weights sha256 {s.weights_sha256[:16]}" if s.weights_sha256 else "")
     )
 

@@ -12,7 +12,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from pipelines.configs import deep_merge, validate
 from pipelines.train.errors import ConfigError
@@ -107,6 +107,19 @@ class OptimConfig(_Frozen):
     lambda_1: float = Field(1.0, ge=0)
     #: weight of the negative-entropy (confidence) penalty
     lambda_2: float = Field(0.1, ge=0)
+    #: which epoch's weights become the run's model (``model.safetensors``): the lowest
+    #: validation loss (NLL of the MC-mean predictions, both heads), the highest validation
+    #: accuracy (mean of yaw and pitch), or the last epoch; the last stays in the checkpoint
+    select: Literal["val_loss", "val_acc", "last"] = "val_loss"
+    #: early stopping: end the run once the `select` metric has not improved for this many
+    #: epochs (None: train all epochs); needs a `select` other than 'last'
+    patience: int | None = Field(None, ge=1)
+
+    @model_validator(mode="after")
+    def _check_patience(self) -> OptimConfig:
+        if self.patience is not None and self.select == "last":
+            raise ValueError("patience needs select 'val_loss' or 'val_acc', not 'last'")
+        return self
 
 
 class EvalConfig(_Frozen):

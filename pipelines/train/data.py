@@ -20,19 +20,91 @@ from pipelines.train.config import AugmentConfig, DataConfig
 from pipelines.train.errors import DataError
 from pipelines.train.lake_io import SampleSet
 
-__all__ = ["decode_image", "augment_image", "PolicyDataset", "item_rng", "to_tensor"]
+__all__ = [
+    "decode_image",
+    "fit_image",
+    "jpeg_size",
+    "augment_image",
+    "PolicyDataset",
+    "item_rng",
+    "to_tensor",
+    "collate",
+]
 
 GoalMode = Literal["none", "resample", "table"]
 
+_SOF = frozenset((0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF))
+_REDUCED = (
+    (8, cv2.IMREAD_REDUCED_COLOR_8),
+    (4, cv2.IMREAD_REDUCED_COLOR_4),
+    (2, cv2.IMREAD_REDUCED_COLOR_2),
+)
+
+
+def jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(height, width) pixels from a JPEG's start-of-frame header; None if ``data`` is not a
+    parsable JPEG (e.g. PNG)."""
+    n = len(data)
+    if n < 4 or data[0] != 0xFF or data[1] != 0xD8:
+        return None
+    i = 2
+    while i + 3 < n:
+        if data[i] != 0xFF:
+            return None
+        m = data[i + 1]
+        if m == 0xFF:  # fill byte
+            i += 1
+            continue
+        if m == 0x01 or 0xD0 <= m <= 0xD8:  # markers without a length
+            i += 2
+            continue
+        if m in _SOF:
+            if i + 8 >= n:
+                return None
+            return (data[i + 5] << 8) | data[i + 6], (data[i + 7] << 8) | data[i + 8]
+        if m == 0xD9 or m == 0xDA:  # end of image / start of scan before any frame header
+            return None
+        i += 2 + ((data[i + 2] << 8) | data[i + 3])
+    return None
+
+
+def fit_image(img: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Resize (H, W, 3) uint8 to (height, width): INTER_AREA (anti-aliased) when shrinking by
+    2x or more, else INTER_LINEAR (at under 2x it samples every input pixel, like INTER_AREA,
+    at a fifth of the cost). The one resize of training data and of the policy's input."""
+    h0, w0 = img.shape[:2]
+    if (h0, w0) == (height, width):
+        return img
+    interp = cv2.INTER_AREA if h0 >= 2 * height and w0 >= 2 * width else cv2.INTER_LINEAR
+    out: np.ndarray = cv2.resize(img, (width, height), interpolation=interp)
+    return out
+
 
 def decode_image(data: bytes, height: int, width: int) -> np.ndarray:
-    """JPEG/PNG bytes -> (height, width, 3) uint8 BGR, resized with INTER_LINEAR."""
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    """JPEG/PNG bytes -> (height, width, 3) uint8 BGR.
+
+    A JPEG at least 2, 4 or 8 times the target size is decoded at 1/2, 1/4 or 1/8 scale in
+    the DCT domain (libjpeg's scaled IDCT: an averaging downscale that skips most of the
+    decode; 640x480 -> 160x120 costs about a third of the full decode), then
+    :func:`fit_image` resizes to the target: 640x480 -> 160x120 -> 128x96. Close to a full
+    decode followed by INTER_AREA (PSNR about 54 dB on the simulator's 640x480 frames, where
+    a full decode + INTER_LINEAR, which aliases at 5x, gives 49 dB); tests/train check it.
+    """
+    flag = cv2.IMREAD_COLOR
+    size = jpeg_size(data)
+    if size is not None:
+        h0, w0 = size
+        for f, reduced in _REDUCED:
+            if -(-h0 // f) >= height and -(-w0 // f) >= width:
+                flag = reduced
+                break
+    buf = np.frombuffer(data, np.uint8)
+    img = cv2.imdecode(buf, flag)
+    if img is not None and (img.shape[0] < height or img.shape[1] < width):
+        img = cv2.imdecode(buf, cv2.IMREAD_COLOR)  # header said more than the decoder gave
     if img is None:
         raise DataError("cannot decode a frame image (not JPEG/PNG)")
-    if img.shape[:2] != (height, width):
-        img = cv2.resize(img, (width, height), interpolation=cv2.INTER_LINEAR)
-    return img
+    return fit_image(img, height, width)
 
 
 def item_rng(seed: int, epoch: int, item: int, stream: int = 0) -> np.random.Generator:
@@ -40,25 +112,54 @@ def item_rng(seed: int, epoch: int, item: int, stream: int = 0) -> np.random.Gen
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, epoch, item, stream])))
 
 
+_LEVELS = np.arange(256, dtype=np.float64)[:, None]
+
+
 def augment_image(img: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
-    """Brightness gain, per-channel colour cast and Gaussian blur; uint8 BGR in and out."""
+    """Brightness gain, per-channel colour cast and Gaussian blur; uint8 BGR in and out.
+
+    The gains are applied through a per-channel lookup table (exact: float64 gain, rounded
+    and clipped once) and the blur on uint8 (OpenCV's bit-exact 8-bit Gaussian), so the
+    result is a deterministic function of (image, rng) at about 0.1 ms for 96x128.
+    """
     gain = rng.uniform(1 - cfg.brightness, 1 + cfg.brightness)
     cast = rng.uniform(1 - cfg.colour_cast, 1 + cfg.colour_cast, size=3)
     blur = rng.random() < cfg.blur_prob
     sigma = rng.uniform(0.3, cfg.blur_sigma_max)
-    out: np.ndarray = img.astype(np.float32) * (gain * cast).astype(np.float32)
+    lut = np.clip(_LEVELS * (gain * cast) + 0.5, 0, 255).astype(np.uint8).reshape(256, 1, 3)
+    out: np.ndarray = cv2.LUT(np.ascontiguousarray(img), lut)
     if blur:
         out = cv2.GaussianBlur(out, (0, 0), sigmaX=float(sigma))
-    res: np.ndarray = np.clip(out + 0.5, 0, 255).astype(np.uint8)
-    return res
+    return out
 
 
 def to_tensor(img: np.ndarray) -> Tensor:
-    """(H, W, 3) uint8 BGR -> (3, H, W) float32 in [0, 1] (the model's input)."""
-    return torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1))).float().div_(255.0)
+    """(H, W, 3) uint8 BGR -> (3, H, W) float32 in [0, 1] (the model's input).
+
+    Converted in numpy (one thread), not with torch ops: a 96x128x3 image is above torch's
+    parallel grain size, and on shared cores each small parallel op waits for a second thread
+    (measured with 2 torch threads on the loaded 2-core machine: the loader took 6.5-20 ms
+    per image with ``.float().div_()`` per item, 0.7-0.9 ms with this and :func:`collate`).
+    """
+    out = np.empty((3, img.shape[0], img.shape[1]), np.float32)
+    np.divide(img.transpose(2, 0, 1), 255, out=out, dtype=np.float32)
+    return torch.from_numpy(out)
 
 
-class PolicyDataset(Dataset[tuple[Tensor, Tensor, Tensor, Tensor]]):
+Item = tuple[Tensor, Tensor, Tensor, Tensor]
+
+
+def collate(items: list[Item]) -> Item:
+    """Stack dataset items into a batch ``(images, goals, yaw_idx, pitch_idx)``; in numpy for
+    the reason given in :func:`to_tensor` (equal to torch's default collation)."""
+    img = torch.from_numpy(np.stack([it[0].numpy() for it in items]))
+    goal = torch.from_numpy(np.stack([it[1].numpy() for it in items]))
+    yaw = torch.from_numpy(np.array([int(it[2]) for it in items], np.int64))
+    pitch = torch.from_numpy(np.array([int(it[3]) for it in items], np.int64))
+    return img, goal, yaw, pitch
+
+
+class PolicyDataset(Dataset[Item]):
     """Items ``(image (3,H,W) float, goal (2,) float metres, yaw_idx, pitch_idx)``.
 
     ``goal_mode``: 'none' (bc: goal zeros), 'resample' (fresh goals every epoch from
@@ -136,7 +237,7 @@ class PolicyDataset(Dataset[tuple[Tensor, Tensor, Tensor, Tensor]]):
             self.cache[row] = img
         return img
 
-    def __getitem__(self, i: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    def __getitem__(self, i: int) -> Item:
         row = int(self.rows[i])
         img = self.image(row)
         goal = self.goals[i].copy()

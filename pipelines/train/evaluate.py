@@ -13,7 +13,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from pipelines.train.config import TrainConfig
-from pipelines.train.data import PolicyDataset
+from pipelines.train.data import PolicyDataset, collate
 from pipelines.train.inference import mc_predict
 from pipelines.train.metrics import head_metrics
 from pipelines.train.model import PolicyNet
@@ -30,7 +30,9 @@ def predict_dataset(
     """
     gen = torch.Generator().manual_seed(seed)
     ys, ps, yl, pl_ = [], [], [], []
-    for img, goal, yaw, pitch in DataLoader(ds, batch_size=batch_size, shuffle=False):
+    for img, goal, yaw, pitch in DataLoader(
+        ds, batch_size=batch_size, shuffle=False, collate_fn=collate
+    ):
         r = mc_predict(
             model, img, goal if model.kind == "gc" else None, n_samples=n_samples, generator=gen
         )

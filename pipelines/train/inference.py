@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from pipelines.train.data import decode_image, to_tensor
+from pipelines.train.data import decode_image, fit_image, to_tensor
 from pipelines.train.errors import PolicyError
 from pipelines.train.metrics import entropy
 from pipelines.train.model import PolicyNet
@@ -112,11 +112,7 @@ class MCPolicy:
         img = np.asarray(image)
         if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
             raise PolicyError(f"image must be HxWx3 uint8 BGR, got {img.shape} {img.dtype}")
-        if img.shape[:2] != (self.h, self.w):
-            import cv2
-
-            img = cv2.resize(img, (self.w, self.h), interpolation=cv2.INTER_LINEAR)
-        x = to_tensor(img).unsqueeze(0)
+        x = to_tensor(fit_image(img, self.h, self.w)).unsqueeze(0)  # resized as training data
         if self.kind != "gc":
             return x, None
         if goal is None:

@@ -16,11 +16,17 @@ __all__ = ["plot_history", "plot_evaluation"]
 _CLASSES = list(range(-3, 4))
 
 
-def plot_history(history: list[dict[str, Any]], path: Path) -> Path:
-    """Train/val loss and val accuracy per epoch."""
+def plot_history(
+    history: list[dict[str, Any]], path: Path, selected_epoch: int | None = None
+) -> Path:
+    """Train/val loss and val accuracy per epoch; a dotted line marks ``selected_epoch``
+    (0-based, the epoch whose weights are the run's model)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     ep = [h["epoch"] + 1 for h in history]
     fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.5))
+    if selected_epoch is not None and selected_epoch >= 0:
+        for ax in (a, b):
+            ax.axvline(selected_epoch + 1, color="0.5", ls=":", label="model")
     a.plot(ep, [h["train_loss"] for h in history], "o-", label="train")
     a.plot(ep, [h["val_loss"] for h in history], "s-", label="val")
     a.set(xlabel="epoch", ylabel="loss", title="loss")

@@ -1,8 +1,10 @@
 """`run_train`: one reproducible training run from the lake into a run directory.
 
 Run directory ``<out>/<run_id>/``: ``config.json`` (resolved), ``run.json`` (lineage),
-``model.safetensors`` (weights), ``checkpoint.safetensors`` (model + optimiser, each epoch),
-``history.json``, ``metrics.json`` (deterministic), ``timing.json``, ``plots/*.png``.
+``model.safetensors`` (the selected epoch's weights: best validation loss by default, see
+``optim.select``), ``checkpoint.safetensors`` (the last epoch's model + optimiser and the best
+weights so far, written each epoch; what a resume continues from), ``history.json``,
+``metrics.json`` (deterministic), ``timing.json``, ``plots/*.png``.
 
 Reproducibility: every random draw is a function of (seed, epoch, step or item); torch runs
 with deterministic algorithms and a fixed thread count. Under ``torchrun`` (WORLD_SIZE > 1)
@@ -20,16 +22,17 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
 import torch.distributed as dist
+from torch import Tensor
 from torch.utils.data import DataLoader
 
 from pipelines.train.checkpoint import load_checkpoint, load_weights, save_checkpoint, save_weights
 from pipelines.train.config import TrainConfig, config_hash
-from pipelines.train.data import GoalMode, PolicyDataset
+from pipelines.train.data import GoalMode, PolicyDataset, collate
 from pipelines.train.errors import CheckpointError, ConfigError
 from pipelines.train.evaluate import evaluate_model, predict_dataset
 from pipelines.train.inference import MCPolicy
@@ -37,9 +40,19 @@ from pipelines.train.lake_io import read_lake_data, write_run_row
 from pipelines.train.loss import policy_loss
 from pipelines.train.metrics import accuracy
 from pipelines.train.model import PolicyNet, build_model
+from pipelines.train.selection import best_index, score, should_stop
 from pipelines.version import PIPELINE_VERSION, code_version
 
-__all__ = ["TrainSummary", "run_train", "load_model", "load_policy", "resolve_goal_mode"]
+__all__ = [
+    "TrainSummary",
+    "run_train",
+    "load_model",
+    "load_policy",
+    "resolve_goal_mode",
+    "epoch_batches",
+    "epoch_loader",
+    "train_step",
+]
 
 
 @dataclass(frozen=True)
@@ -58,6 +71,10 @@ class TrainSummary:
     images_per_s: float
     world_size: int
     resumed_from_epoch: int
+    #: epoch (0-based) whose weights are the run's model; -1 while unfinished
+    selected_epoch: int = -1
+    #: the run ended before optim.epochs because of optim.patience
+    stopped_early: bool = False
 
 
 def resolve_goal_mode(cfg: TrainConfig) -> GoalMode:
@@ -97,13 +114,71 @@ def _dist() -> tuple[int, int, bool]:
     return dist.get_rank(), dist.get_world_size(), created
 
 
-def _batches(n: int, batch: int, world: int, seed: int, epoch: int) -> list[np.ndarray]:
+def epoch_batches(n: int, batch: int, world: int, seed: int, epoch: int) -> list[np.ndarray]:
+    """Epoch ``epoch``'s global batches: a seeded permutation of ``range(n)`` cut into
+    ``n // batch`` batches (the remainder dropped), each trimmed to a multiple of ``world``."""
     perm = np.random.Generator(
         np.random.PCG64(np.random.SeedSequence([seed, epoch, 7]))
     ).permutation(n)
     nb = max(1, n // batch)
     out = [perm[i * batch : (i + 1) * batch] for i in range(nb)]
     return [b[: len(b) - len(b) % world] for b in out if len(b) >= world]
+
+
+def epoch_loader(
+    ds: PolicyDataset, batches: list[np.ndarray], rank: int, world: int, num_workers: int
+) -> DataLoader[Any]:
+    """The loader of this process's share of each global batch, in order (what training
+    iterates; the benchmark times the same object)."""
+    local = [b.reshape(world, -1)[rank].tolist() for b in batches]
+    return DataLoader(
+        ds,
+        batch_sampler=local,
+        num_workers=num_workers,
+        collate_fn=collate,
+        worker_init_fn=_worker_init,
+    )
+
+
+def train_step(
+    model: PolicyNet,
+    net: torch.nn.Module,
+    opt: torch.optim.Optimizer,
+    cfg: TrainConfig,
+    batch: tuple[Tensor, Tensor, Tensor, Tensor],
+    *,
+    global_batch: int,
+    n_train: int,
+    step: int,
+    rank: int = 0,
+    world: int = 1,
+) -> float:
+    """One optimiser step on this process's part of a global batch; the global mean loss.
+
+    The dropout noise is drawn for the whole global batch from (seed, step) and sliced, so
+    the step does not depend on how the batch is split across processes.
+    """
+    img, goal, yaw, pitch = batch
+    o = cfg.optim
+    lb = global_batch // world
+    noise = [
+        u[:, rank * lb : (rank + 1) * lb]
+        for u in model.draw_noise(global_batch, 1, _seed_gen(cfg.seed, step, 11))
+    ]
+    yl, pl_ = net(img, goal if model.kind == "gc" else None, noise)
+    reg = model.regulariser(n_train=n_train, length_scale=cfg.model.length_scale)
+    parts = policy_loss(
+        yl, pl_, yaw, pitch, reg,
+        label_smoothing=o.label_smoothing, lambda_1=o.lambda_1, lambda_2=o.lambda_2,
+    )  # fmt: skip
+    opt.zero_grad(set_to_none=True)
+    parts.total.backward()  # type: ignore[no-untyped-call]
+    opt.step()
+    lv = parts.total.detach().clone()
+    if world > 1:
+        dist.all_reduce(lv)
+        lv /= world
+    return float(lv)
 
 
 def _val_pass(model: PolicyNet, ds: PolicyDataset, cfg: TrainConfig) -> dict[str, float]:
@@ -187,12 +262,17 @@ def _train(
     history: list[dict[str, Any]] = []
     start_epoch, step = 0, 0
     ckpt = rd / "checkpoint.safetensors"
+    o = cfg.optim
+    #: the selected epoch's weights so far (rank 0; None with select 'last': the model itself)
+    best_state: dict[str, Tensor] | None = None
     if resume and ckpt.is_file():
-        mstate, ostate, meta = load_checkpoint(ckpt)
+        mstate, ostate, meta, extra = load_checkpoint(ckpt)
         if meta.get("config_hash") != chash or meta.get("data_hash") != data.data_hash:
             raise CheckpointError(
                 f"{ckpt}: checkpoint is of another config or data; remove it or use a new --out"
             )
+        if o.select != "last" and "best" not in extra:
+            raise CheckpointError(f"{ckpt}: checkpoint lacks the best epoch's weights")
         model.load_state_dict(mstate)
         opt.load_state_dict(ostate)
         torch.set_rng_state(meta_rng(meta))
@@ -201,7 +281,9 @@ def _train(
             int(meta["step"]),
             list(meta["history"]),
         )
+        best_state = extra.get("best")
     resumed_from = start_epoch
+    stopped = should_stop(history, o.select, o.patience)  # every rank reads the same history
 
     net: torch.nn.Module = model
     if world > 1:
@@ -209,8 +291,6 @@ def _train(
     train_ds = PolicyDataset(data.train, cfg.data, cfg.augment, seed=seed, goal_mode=mode)
     val_ds = PolicyDataset(data.val, cfg.data, None, seed=seed, goal_mode=mode, epoch_offset=0)
     n_train = len(data.train)
-    gc = cfg.model.kind == "gc"
-    o = cfg.optim
     images, train_time = 0, 0.0
 
     bar = _progress(progress and rank == 0)
@@ -225,37 +305,28 @@ def _train(
         bar.start()
     epoch = start_epoch - 1
     try:
-        for epoch in range(start_epoch, cfg.optim.epochs):
+        for epoch in range(start_epoch, o.epochs if not stopped else start_epoch):
             train_ds.set_epoch(epoch)
-            batches = _batches(len(train_ds), o.batch_size, world, seed, epoch)
-            local = [b.reshape(world, -1)[rank] for b in batches]
-            loader = DataLoader(
-                train_ds, batch_sampler=[x.tolist() for x in local], num_workers=cfg.data.num_workers,
-                worker_init_fn=_worker_init,
-            )  # fmt: skip
+            batches = epoch_batches(len(train_ds), o.batch_size, world, seed, epoch)
+            loader = epoch_loader(train_ds, batches, rank, world, cfg.data.num_workers)
             model.train()
             losses = []
             t0 = time.perf_counter()
-            for (img, goal, yaw, pitch), gb in zip(loader, batches, strict=True):
-                lb = len(gb) // world
-                noise = [
-                    u[:, rank * lb : (rank + 1) * lb]
-                    for u in model.draw_noise(len(gb), 1, _seed_gen(seed, step, 11))
-                ]
-                yl, pl_ = net(img, goal if gc else None, noise)
-                reg = model.regulariser(n_train=n_train, length_scale=cfg.model.length_scale)
-                parts = policy_loss(
-                    yl, pl_, yaw, pitch, reg,
-                    label_smoothing=o.label_smoothing, lambda_1=o.lambda_1, lambda_2=o.lambda_2,
-                )  # fmt: skip
-                opt.zero_grad(set_to_none=True)
-                parts.total.backward()  # type: ignore[no-untyped-call]
-                opt.step()
-                lv = parts.total.detach().clone()
-                if world > 1:
-                    dist.all_reduce(lv)
-                    lv /= world
-                losses.append(float(lv))
+            for batch, gb in zip(loader, batches, strict=True):
+                losses.append(
+                    train_step(
+                        model,
+                        net,
+                        opt,
+                        cfg,
+                        batch,
+                        global_batch=len(gb),
+                        n_train=n_train,
+                        step=step,
+                        rank=rank,
+                        world=world,
+                    )  # fmt: skip
+                )
                 step += 1
                 images += len(gb)
                 if bar and task is not None:
@@ -271,32 +342,53 @@ def _train(
                 rec.update(_val_pass(model, val_ds, cfg))
                 rec["dropout_p"] = model.dropout_p()
                 history.append(rec)
+                if o.select != "last" and best_index(history, o.select) == len(history) - 1:
+                    best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+                best_ep = history[best_index(history, o.select)]["epoch"]
                 save_checkpoint(
                     ckpt, model.state_dict(), opt.state_dict(),
                     {"epoch": epoch, "step": step, "history": history, "config_hash": chash,
-                     "data_hash": data.data_hash, "torch_rng": torch.get_rng_state().tolist()},
+                     "data_hash": data.data_hash, "torch_rng": torch.get_rng_state().tolist(),
+                     "best_epoch": best_ep},
+                    extra={"best": best_state} if best_state is not None else None,
                 )  # fmt: skip
+                stopped = should_stop(history, o.select, o.patience)
             if world > 1:
-                dist.barrier()
+                flag = torch.tensor([int(stopped)])
+                dist.broadcast(flag, 0)
+                stopped = bool(flag.item())
             if bar and task is not None:
                 bar.update(task, advance=1)
-            if stop_after_epoch is not None and epoch + 1 >= stop_after_epoch:
+            if stopped or (stop_after_epoch is not None and epoch + 1 >= stop_after_epoch):
                 break
     finally:
         if bar:
             bar.stop()
 
-    finished = epoch + 1 >= cfg.optim.epochs
+    finished = stopped or epoch + 1 >= o.epochs
     ips = images / train_time if train_time > 0 else 0.0
     weights = rd / "model.safetensors"
     metrics: dict[str, Any] = {}
+    selected = -1
     if rank == 0 and finished:
-        meta = {"run_id": run_id, "config": cfg.model_dump(mode="json")}
+        bi = best_index(history, o.select)
+        selected = int(history[bi]["epoch"])
+        if best_state is not None:
+            model.load_state_dict(best_state)  # the selected epoch's weights from here on
+        value = None if o.select == "last" else -score(history[bi], "val_acc")
+        if o.select == "val_loss":
+            value = float(history[bi]["val_loss"])
+        selection = {
+            "epoch": selected, "metric": o.select, "value": value,
+            "last_epoch": int(history[-1]["epoch"]), "stopped_early": stopped,
+            "patience": o.patience,
+        }  # fmt: skip
+        meta = {"run_id": run_id, "config": cfg.model_dump(mode="json"), "epoch": selected}
         save_weights(weights, model.state_dict(), meta)
         metrics = evaluate_model(model, val_ds, cfg)
         metrics.update(
             history=history, dropout_p=model.dropout_p(), n_train=n_train, n_val=len(data.val),
-            split_id=data.split_id, goal_source=mode,
+            split_id=data.split_id, goal_source=mode, selection=selection,
         )  # fmt: skip
         (rd / "metrics.json").write_text(json.dumps(metrics, indent=1, sort_keys=True))
         (rd / "history.json").write_text(json.dumps(history, indent=1, sort_keys=True))
@@ -311,12 +403,13 @@ def _train(
             "run_id": run_id, "lake": str(Path(lake_root).resolve()), "config_hash": chash,
             "data_hash": data.data_hash, "table_hashes": data.table_hashes, "split_id": data.split_id,
             "split_source": data.split_source, "code_version": code_version("train"), "seed": seed,
-            "world_size": world, "weights_sha256": _sha256(weights),
+            "world_size": world, "weights_sha256": _sha256(weights), "selected_epoch": selected,
+            "select": o.select, "epochs_run": len(history), "stopped_early": stopped,
         }  # fmt: skip
         (rd / "run.json").write_text(json.dumps(info, indent=1, sort_keys=True))
         from pipelines.train.plots import plot_evaluation, plot_history
 
-        plot_history(history, rd / "plots" / "training_curves.png")
+        plot_history(history, rd / "plots" / "training_curves.png", selected_epoch=selected)
         plot_evaluation(metrics, rd / "plots")
         write_run_row(
             lake_root, run_id=run_id, kind=f"train-{cfg.model.kind}", config_hash=chash,
@@ -346,6 +439,8 @@ def _train(
         images_per_s=ips,
         world_size=world,
         resumed_from_epoch=resumed_from,
+        selected_epoch=selected,
+        stopped_early=stopped and finished,
     )
 
 
@@ -372,21 +467,30 @@ def _progress(on: bool) -> Any:
     )  # fmt: skip
 
 
-def load_model(run_dir: str | Path) -> tuple[PolicyNet, TrainConfig]:
-    """The trained network (eval mode) and its resolved config, loaded without unpickling."""
+def load_model(
+    run_dir: str | Path, *, which: Literal["selected", "last"] = "selected"
+) -> tuple[PolicyNet, TrainConfig]:
+    """The trained network (eval mode) and its resolved config, loaded without unpickling.
+
+    ``which``: 'selected' is the run's model (``model.safetensors``, the epoch chosen by
+    ``optim.select``); 'last' is the last trained epoch's weights from the checkpoint.
+    """
     rd = Path(run_dir)
     try:
         cfg = TrainConfig.model_validate_json((rd / "config.json").read_text())
     except OSError as e:
         raise CheckpointError(f"{rd}: no config.json ({e.strerror})") from None
-    state, _ = load_weights(rd / "model.safetensors")
+    if which == "last":
+        path = rd / "checkpoint.safetensors"
+        state = load_checkpoint(path)[0]
+    else:
+        path = rd / "model.safetensors"
+        state, _ = load_weights(path)
     model = PolicyNet(cfg.model)
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as e:
-        raise CheckpointError(
-            f"{rd / 'model.safetensors'}: weights do not fit the config: {e}"
-        ) from None
+        raise CheckpointError(f"{path}: weights do not fit the config: {e}") from None
     return model.eval(), cfg
 
 

@@ -167,3 +167,78 @@ def test_config_toml_overrides_and_errors(tmp_path: Path) -> None:
         load_config(f)
     with pytest.raises(ConfigError, match="unknown preset"):
         preset("huge")
+
+
+def test_selection_best_epoch_and_patience() -> None:
+    from pipelines.train.selection import best_index, should_stop
+
+    def h(loss: float, ay: float, ap: float) -> dict[str, float]:
+        return {"val_loss": loss, "val_acc_yaw": ay, "val_acc_pitch": ap}
+
+    hist = [h(2.0, 0.2, 0.3), h(1.5, 0.4, 0.3), h(1.5, 0.5, 0.5), h(float("nan"), 0.5, 0.5)]
+    hist = [{**r, "epoch": i} for i, r in enumerate(hist)]
+    assert best_index(hist, "val_loss") == 1  # a tie keeps the earlier epoch; NaN never wins
+    assert best_index(hist, "val_acc") == 2  # mean accuracy 0.5, first of the tie
+    assert best_index(hist, "last") == 3
+    assert should_stop(hist, "val_loss", 2) and not should_stop(hist, "val_loss", 3)
+    assert should_stop(hist, "val_acc", 1) and not should_stop(hist, "val_acc", 2)
+    assert not should_stop(hist, "val_loss", None) and not should_stop([], "val_loss", 1)
+    with pytest.raises(ValueError):
+        best_index([], "val_loss")
+    with pytest.raises(ConfigError, match="optim"):
+        preset("tiny", optim={"select": "last", "patience": 2})
+
+
+def _psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = float(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2))
+    return 10 * math.log10(255**2 / mse)
+
+
+def test_jpeg_size_and_reduced_decode() -> None:
+    import cv2
+
+    from pipelines.train.data import decode_image, jpeg_size
+
+    rng = np.random.default_rng(0)
+    for h, w, extra in (
+        (480, 640, []),
+        (490, 650, []),
+        (37, 53, [cv2.IMWRITE_JPEG_PROGRESSIVE, 1]),
+    ):
+        img = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+        jpg = cv2.imencode(".jpg", img, extra)[1].tobytes()
+        assert jpeg_size(jpg) == (h, w)
+        assert decode_image(jpg, 96, 128).shape == (96, 128, 3)
+    png = cv2.imencode(".png", np.zeros((10, 12, 3), np.uint8))[1].tobytes()
+    assert jpeg_size(png) is None and decode_image(png, 5, 6).shape == (5, 6, 3)
+    assert jpeg_size(b"\xff\xd8\xff") is None and jpeg_size(b"") is None
+    # a 640x480 frame is decoded at 1/4 scale in the DCT domain: closer to a full decode +
+    # anti-aliased INTER_AREA than a full decode + INTER_LINEAR (which aliases at 5x)
+    tex = cv2.GaussianBlur(rng.integers(0, 255, (480, 640, 3), dtype=np.uint8), (0, 0), 2.0)
+    jpg = cv2.imencode(".jpg", tex, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes()
+    full = cv2.imdecode(np.frombuffer(jpg, np.uint8), cv2.IMREAD_COLOR)
+    ref = cv2.resize(full, (128, 96), interpolation=cv2.INTER_AREA)
+    ours = decode_image(jpg, 96, 128)
+    linear = cv2.resize(full, (128, 96), interpolation=cv2.INTER_LINEAR)
+    assert _psnr(ours, ref) > 40 and _psnr(ours, ref) > _psnr(linear, ref) + 2
+    reduced = cv2.imdecode(np.frombuffer(jpg, np.uint8), cv2.IMREAD_REDUCED_COLOR_4)
+    assert reduced.shape == (120, 160, 3)
+    assert np.array_equal(ours, cv2.resize(reduced, (128, 96), interpolation=cv2.INTER_LINEAR))
+
+
+def test_to_tensor_and_collate_match_torch() -> None:
+    from torch.utils.data import default_collate
+
+    from pipelines.train.data import collate, to_tensor
+
+    rng = np.random.default_rng(1)
+    img = rng.integers(0, 256, (6, 8, 3), dtype=np.uint8)
+    ref = torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1))).float().div_(255.0)
+    assert torch.equal(to_tensor(img), ref)
+    items = [
+        (to_tensor(rng.integers(0, 256, (6, 8, 3), dtype=np.uint8)),
+         torch.from_numpy(rng.normal(size=2).astype(np.float32)), torch.tensor(i), torch.tensor(6 - i))
+        for i in range(5)
+    ]  # fmt: skip
+    for a, b in zip(collate(items), default_collate(items), strict=True):
+        assert a.dtype == b.dtype and torch.equal(a, b)

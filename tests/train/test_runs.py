@@ -223,3 +223,97 @@ def test_cli_train_and_evaluate(bc_lake: Path, tmp_path: Path) -> None:
         app, ["train", "--lake", str(bc_lake), "--config", str(cfg), "--out", str(tmp_path / "r3")]
     )
     assert res.exit_code == 1 and "optim.lr" in res.output
+
+
+# lr 0.1 on 32 samples overfits at once: validation loss is lowest after epoch 1 of 5
+OVERFIT = preset("tiny", optim={"lr": 0.1, "epochs": 5}, data={"max_samples": 32})
+
+
+def _tensors(path: Path) -> dict[str, torch.Tensor]:
+    from pipelines.train.checkpoint import load_weights
+
+    return load_weights(path)[0]
+
+
+def _same(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.slow
+def test_model_is_the_best_epoch_and_resume_keeps_it(bc_lake: Path, tmp_path: Path) -> None:
+    from pipelines.train.checkpoint import load_checkpoint
+    from pipelines.train.run import load_model
+    from pipelines.train.selection import best_index
+
+    full = run_train(bc_lake, out_dir=tmp_path / "full", config=OVERFIT)
+    hist = json.loads((full.run_dir / "history.json").read_text())
+    losses = [h["val_loss"] for h in hist]
+    sel = int(np.argmin(losses))
+    assert full.finished and len(hist) == 5 and not full.stopped_early
+    assert 0 < sel < 4, losses  # the fixture overfits: the best epoch is neither end
+    assert full.selected_epoch == sel == best_index(hist, "val_loss")
+    m = _metrics(full.run_dir)
+    assert m["selection"] == {  # type: ignore[comparison-overlap]
+        "epoch": sel, "metric": "val_loss", "value": losses[sel], "last_epoch": 4,
+        "stopped_early": False, "patience": None,
+    }  # fmt: skip
+    info = json.loads((full.run_dir / "run.json").read_text())
+    assert info["selected_epoch"] == sel and info["epochs_run"] == 5
+    row = Lake(bc_lake).read("runs", full.run_id).row(0, named=True)
+    assert json.loads(row["metrics"])["selection"]["epoch"] == sel
+    # model.safetensors holds epoch `sel`'s weights; the checkpoint keeps the last epoch's
+    model_w = _tensors(full.run_dir / "model.safetensors")
+    ck_model, _, ck_meta, ck_extra = load_checkpoint(full.run_dir / "checkpoint.safetensors")
+    assert _same(model_w, ck_extra["best"]) and not _same(model_w, ck_model)
+    assert ck_meta["epoch"] == 4 and ck_meta["best_epoch"] == sel
+    last, _ = load_model(full.run_dir, which="last")
+    assert _same(last.state_dict(), ck_model)
+    # the metrics are those of the selected weights (evaluate_run reloads model.safetensors)
+    assert evaluate_run(full.run_dir).acc_yaw == m["yaw"]["accuracy"]  # type: ignore[index]
+    # interrupted right after the best epoch: its last weights are the full run's model;
+    # resumed to the end it gives the uninterrupted run's files
+    cut = run_train(bc_lake, out_dir=tmp_path / "cut", config=OVERFIT, stop_after_epoch=sel + 1)
+    assert not cut.finished and cut.selected_epoch == -1
+    assert _same(load_checkpoint(cut.run_dir / "checkpoint.safetensors")[0], model_w)
+    done = run_train(bc_lake, out_dir=tmp_path / "cut", config=OVERFIT)
+    assert done.resumed_from_epoch == sel + 1 and done.selected_epoch == sel
+    assert done.weights_sha256 == full.weights_sha256 == _sha(full.run_dir / "model.safetensors")
+    assert _metrics(done.run_dir) == m
+
+
+@pytest.mark.slow
+def test_early_stopping_and_select_choices(bc_lake: Path, tmp_path: Path) -> None:
+    full = run_train(bc_lake, out_dir=tmp_path / "full", config=OVERFIT)
+    hist = json.loads((full.run_dir / "history.json").read_text())
+    sel = full.selected_epoch
+    es_cfg = OVERFIT.with_overrides(optim={"patience": 1})
+    es = run_train(bc_lake, out_dir=tmp_path / "es", config=es_cfg)
+    es_hist = json.loads((es.run_dir / "history.json").read_text())
+    # stops at the first epoch that does not improve, with the same training up to there
+    assert es.finished and es.stopped_early and es.epochs_done == sel + 2 == len(es_hist) < 5
+    assert es_hist == hist[: sel + 2]
+    assert es.selected_epoch == sel
+    assert _same(
+        _tensors(es.run_dir / "model.safetensors"), _tensors(full.run_dir / "model.safetensors")
+    )
+    assert _metrics(es.run_dir)["selection"]["stopped_early"] is True  # type: ignore[index]
+    # a finished, early-stopped run is not trained further when called again
+    again = run_train(bc_lake, out_dir=tmp_path / "es", config=es_cfg)
+    assert again.epochs_done == es.epochs_done and again.weights_sha256 == es.weights_sha256
+    # select 'last': the last epoch's weights, as the checkpoint holds them
+    last = run_train(
+        bc_lake, out_dir=tmp_path / "last", config=OVERFIT.with_overrides(optim={"select": "last"})
+    )
+    from pipelines.train.checkpoint import load_checkpoint
+
+    assert last.selected_epoch == 4
+    ck = load_checkpoint(last.run_dir / "checkpoint.safetensors")[0]
+    assert _same(_tensors(last.run_dir / "model.safetensors"), ck)
+    # select 'val_acc': the first epoch of the highest mean validation accuracy
+    acc = run_train(
+        bc_lake,
+        out_dir=tmp_path / "acc",
+        config=OVERFIT.with_overrides(optim={"select": "val_acc"}),
+    )
+    mean_acc = [(h["val_acc_yaw"] + h["val_acc_pitch"]) / 2 for h in hist]
+    assert acc.selected_epoch == int(np.argmax(mean_acc))
