@@ -75,12 +75,16 @@ class GraphConfig(_Frozen):
     """Noise models of the factor graph (sigmas in SI units, 1-sigma)."""
 
     thrust_speed_mps: float = Field(0.41, ge=0)
-    #: estimate the water current (a random-walk state) under the speed prior (graph.py)
-    current_model: bool = False
-    water_speed_sigma_mps: float = Field(0.05, gt=0)
-    current_rw_mps: float = Field(0.1, gt=0, description="m/s per sqrt(s), horizontal")
+    #: estimate the steady water current (a slow random-walk state) under the speed prior
+    #: (graph.py); the surge's fast oscillation stays in the loose water-speed sigma. ATE on
+    #: 10-minute surge logs (seeds 1, 2, 6): 0.70 / 0.34 / 0.63 % of the distance, against
+    #: 0.43 / 0.56 / 1.10 % without the current state (False), whose still-water assumption
+    #: turns the steady current into drift through long VO outages
+    current_model: bool = True
+    water_speed_sigma_mps: float = Field(0.5, gt=0)
+    current_rw_mps: float = Field(3e-4, gt=0, description="m/s per sqrt(s), horizontal")
     current_rw_vertical_mps: float = Field(0.01, gt=0, description="m/s per sqrt(s)")
-    current_prior_sigma_mps: float = Field(0.5, gt=0)
+    current_prior_sigma_mps: float = Field(0.1, gt=0)
     current_prior_vertical_mps: float = Field(0.05, gt=0)
     speed_sigma_mps: float = Field(0.35, gt=0)
     #: the current is smooth, so the speed prior's error is correlated over about this long;

@@ -8,9 +8,10 @@ Factors, all built-in (no Python CustomFactor):
 - gravity (optional, off by default): AttitudeFactorPose3, world up vs specific force;
 - speed prior: the robot swims at the thrust speed through the water, which moves with a
   current: a state C(k) (world m/s) per keyframe, a random walk between keyframes, and
-  ``v_k - c_k = R_k (thrust, 0, 0)`` (BetweenFactorPoint3 of C(k), V(k)) with a tight sigma,
-  centred on the solved attitude in later passes. VO segments teach the graph the current;
-  outages carry it on (with growing uncertainty) rather than assuming still water.
+  ``v_k - c_k = R_k (thrust, 0, 0)`` (BetweenFactorPoint3 of C(k), V(k)) with a loose sigma
+  that covers the surge's fast oscillation (the IMU sees it), centred on the solved attitude
+  in later passes; the slow walk of C(k) is the steady current. VO segments teach the graph
+  the current; outages carry it on (with growing uncertainty) rather than assuming still water.
   ``current_model=False`` gives the older velocity prior with a loose isotropic sigma;
 - VO: BetweenFactorPose3 of metric body motion (VO translation / sonar scale), robust noise.
 """
