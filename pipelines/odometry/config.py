@@ -54,15 +54,16 @@ class ScaleConfig(_Frozen):
     #: a keyframe takes the sonar range interpolated between readings at most this far away
     max_sonar_gap_s: float = Field(0.15, gt=0)
     #: estimate at keyframe k from the points of pairs k and k+1 (both see keyframe k)
-    both_pairs: bool = False
+    both_pairs: bool = True
     #: tracks shared by consecutive pairs needed for their unit ratio (scale.pair_ratios)
     min_shared_tracks: int = Field(10, ge=3)
     #: estimates smoothed over, each carried into the keyframe's unit through the pairs' unit
-    #: ratios (the paper's H = 10); 1: none. Default 1: on two 10-minute surge logs
-    #: both_pairs + horizon 30 + shorth put 98.7 % / 95.3 % of tracked keyframes within 5 % of
-    #: the true scale (per-pair: 88.0 % / 81.0 %) but raised the graph's ATE from 0.43 % /
-    #: 0.56 % to 1.44 % / 0.67 % of the distance (keyframe states; see the issue-4 report)
-    horizon: int = Field(1, ge=1)
+    #: ratios: the paper's H = 10 (1: none). On three 10-minute surge logs (seeds 1, 2, 6)
+    #: with the current-estimating graph: within 5 % of the true scale on 94.9 / 86.6 / 92.2 %
+    #: of tracked keyframes and ATE 0.57 / 0.32 / 0.43 % of the distance, against per-pair
+    #: estimates (horizon 1, both_pairs False) 88.0 / 81.0 / 84.4 % and 0.70 / 0.34 / 0.63 %;
+    #: horizon 30: 98.7 / 95.3 / 96.5 % and 0.77 / 0.44 / 0.43 %
+    horizon: int = Field(10, ge=1)
     #: 'mean' (the paper's), 'median' or 'shorth' (robust, scale.smooth_scales)
     statistic: Literal["mean", "median", "shorth"] = "shorth"
     #: log-distance (about a fraction) from the shorth within which an estimate supports it
