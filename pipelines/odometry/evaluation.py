@@ -24,7 +24,7 @@ from evo.core.units import Unit
 from numpy.typing import NDArray
 
 from pipelines.odometry.geometry import quat_from_matrix
-from pipelines.odometry.prepare import gyro_rotation
+from pipelines.odometry.prepare import gyro_rotation, interp_rows
 
 __all__ = [
     "ScaleAccuracy",
@@ -168,7 +168,7 @@ class ScaleAccuracy:
 def true_scales(kf_t_s: F64, gt_t_s: F64, gt_p: F64) -> F64:
     """1 / true baseline (1/m) of each keyframe pair k-1 -> k (row 0 NaN); positions linear
     between ground-truth samples (times in s, positions world metres)."""
-    c = np.stack([np.interp(kf_t_s, gt_t_s, gt_p[:, j]) for j in range(3)], axis=1)
+    c = interp_rows(kf_t_s, gt_t_s, gt_p, max_gap_s=np.inf)
     base = np.r_[np.nan, np.linalg.norm(np.diff(c, axis=0), axis=1)]
     with np.errstate(divide="ignore", invalid="ignore"):
         out: F64 = np.where(base > 0, 1.0 / base, np.nan)

@@ -96,6 +96,12 @@ def keyframe_scales(
     return out
 
 
+def _into_previous_camera(pts: F64, r_cam: F64, t_cam: F64) -> F64:
+    """Points of camera k+1 (its pair's units) in camera k: ``x_k = r_cam x_{k+1} + t_cam``."""
+    out: F64 = pts @ r_cam.T + t_cam
+    return out
+
+
 def pair_ratios(
     points: list[F64],
     point_ids: list[NDArray[np.int64]],
@@ -123,7 +129,7 @@ def pair_ratios(
         if len(common) < min_shared:
             continue
         a = points[k][ja]
-        b = points[k + 1][jb] @ r_cam[k + 1].T + t_cam[k + 1]
+        b = _into_previous_camera(points[k + 1][jb], r_cam[k + 1], t_cam[k + 1])
         da, db = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
         ok = (da > 0) & (db > 0) & (b[:, 2] > 0)
         if ok.sum() < min_shared:
@@ -205,7 +211,7 @@ def cone_points_both_pairs(kf: VOKeyframes, k: int, rho: F64) -> F64:
     """
     pts = [kf.points[k]]
     if k + 1 < len(kf) and np.isfinite(rho[k + 1]) and rho[k + 1] > 0:
-        nxt = kf.points[k + 1] @ kf.r_cam[k + 1].T + kf.t_cam[k + 1]
+        nxt = _into_previous_camera(kf.points[k + 1], kf.r_cam[k + 1], kf.t_cam[k + 1])
         pts.append(nxt / rho[k + 1])
     return np.vstack(pts)
 
@@ -220,10 +226,15 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
     """
     rho = pair_ratios(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
                       cfg.min_shared_tracks)  # fmt: skip
-    raw = np.full(len(kf), np.nan)
-    for k in np.flatnonzero(kf.tracked):
-        pts = cone_points_both_pairs(kf, int(k), rho) if cfg.both_pairs else kf.points[k]
-        raw[k] = scale_estimate(pts, float(range_m[k]), cfg)
+    pts = (
+        [
+            cone_points_both_pairs(kf, k, rho) if kf.tracked[k] else kf.points[k]
+            for k in range(len(kf))
+        ]
+        if cfg.both_pairs
+        else kf.points
+    )
+    raw = keyframe_scales(pts, kf.tracked, range_m, cfg)
     if cfg.horizon <= 1:
         return raw, raw.copy()
     sm = smooth_scales(raw, rho, cfg.horizon, cfg.statistic, cfg.inlier_tol, cfg.min_support)
