@@ -40,7 +40,7 @@ from pipelines.train.lake_io import read_lake_data, write_run_row
 from pipelines.train.loss import policy_loss
 from pipelines.train.metrics import accuracy
 from pipelines.train.model import PolicyNet, build_model
-from pipelines.train.selection import best_index, score, should_stop
+from pipelines.train.selection import best_index, metric_value, should_stop
 from pipelines.version import PIPELINE_VERSION, code_version
 
 __all__ = [
@@ -342,9 +342,10 @@ def _train(
                 rec.update(_val_pass(model, val_ds, cfg))
                 rec["dropout_p"] = model.dropout_p()
                 history.append(rec)
-                if o.select != "last" and best_index(history, o.select) == len(history) - 1:
+                bi = best_index(history, o.select)
+                if o.select != "last" and bi == len(history) - 1:
                     best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-                best_ep = history[best_index(history, o.select)]["epoch"]
+                best_ep = history[bi]["epoch"]
                 save_checkpoint(
                     ckpt, model.state_dict(), opt.state_dict(),
                     {"epoch": epoch, "step": step, "history": history, "config_hash": chash,
@@ -375,11 +376,8 @@ def _train(
         selected = int(history[bi]["epoch"])
         if best_state is not None:
             model.load_state_dict(best_state)  # the selected epoch's weights from here on
-        value = None if o.select == "last" else -score(history[bi], "val_acc")
-        if o.select == "val_loss":
-            value = float(history[bi]["val_loss"])
         selection = {
-            "epoch": selected, "metric": o.select, "value": value,
+            "epoch": selected, "metric": o.select, "value": metric_value(history[bi], o.select),
             "last_epoch": int(history[-1]["epoch"]), "stopped_early": stopped,
             "patience": o.patience,
         }  # fmt: skip

@@ -11,19 +11,28 @@ import math
 from collections.abc import Sequence
 from typing import Any, Literal
 
-__all__ = ["SelectMetric", "score", "best_index", "should_stop"]
+__all__ = ["SelectMetric", "metric_value", "score", "best_index", "should_stop"]
 
 SelectMetric = Literal["val_loss", "val_acc", "last"]
 
 
+def metric_value(record: dict[str, Any], metric: SelectMetric) -> float | None:
+    """The epoch's value of ``metric``: validation loss (nats), mean validation accuracy of
+    yaw and pitch, or None for 'last'."""
+    if metric == "val_loss":
+        return float(record["val_loss"])
+    if metric == "val_acc":
+        return 0.5 * (float(record["val_acc_yaw"]) + float(record["val_acc_pitch"]))
+    return None
+
+
 def score(record: dict[str, Any], metric: SelectMetric) -> float:
     """The epoch's selection score, lower is better (NaN counts as +inf)."""
-    if metric == "val_loss":
-        v = float(record["val_loss"])
-    elif metric == "val_acc":
-        v = -0.5 * (float(record["val_acc_yaw"]) + float(record["val_acc_pitch"]))
-    else:
+    v = metric_value(record, metric)
+    if v is None:
         v = -float(record["epoch"])
+    elif metric == "val_acc":
+        v = -v
     return math.inf if math.isnan(v) else v
 
 
