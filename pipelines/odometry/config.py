@@ -58,18 +58,24 @@ class ScaleConfig(_Frozen):
     #: tracks shared by consecutive pairs needed for their unit ratio (scale.pair_ratios)
     min_shared_tracks: int = Field(10, ge=3)
     #: estimates smoothed over, each carried into the keyframe's unit through the pairs' unit
-    #: ratios: the paper's H = 10 (1: none). On three 10-minute surge logs (seeds 1, 2, 6)
-    #: with the current-estimating graph: within 5 % of the true scale on 94.9 / 86.6 / 92.2 %
-    #: of tracked keyframes and ATE 0.57 / 0.32 / 0.43 % of the distance, against per-pair
-    #: estimates (horizon 1, both_pairs False) 88.0 / 81.0 / 84.4 % and 0.70 / 0.34 / 0.63 %;
-    #: horizon 30: 98.7 / 95.3 / 96.5 % and 0.77 / 0.44 / 0.43 %
+    #: ratios: the paper's H = 10 (1: none)
     horizon: int = Field(10, ge=1)
     #: 'mean' (the paper's), 'median' or 'shorth' (robust, scale.smooth_scales)
-    statistic: Literal["mean", "median", "shorth"] = "shorth"
+    statistic: Literal["mean", "median", "shorth"] = "mean"
     #: log-distance (about a fraction) from the shorth within which an estimate supports it
     inlier_tol: float = Field(0.04, gt=0)
     #: fewer supporting estimates in the window: no scale for that keyframe (NaN, speed prior)
-    min_support: int = Field(5, ge=1)
+    min_support: int = Field(1, ge=1)
+    #: before smoothing, drop the estimates further than ``reject_tol`` (log) from the shorth
+    #: of the ``reject_window`` nearest carried estimates (scale.consistent_estimates; 0: keep
+    #: all): the sonar ranging on terrain that carries no VO point spoils 10-20 keyframes in a
+    #: row, too many for a window of 10. Within 5 % of the true scale on 98.5 / 96.5 / 99.1 /
+    #: 96.5 % of tracked keyframes (10-minute surge seeds 8, 6, 1, 2; 5-minute seeds 5, 3, 4:
+    #: 97.6 / 98.9 / 97.7 %), against 97.3 / 92.2 / 94.9 / 86.6 % (91.8 / 96.3 / 92.8 %) with
+    #: the shorth of 10 and no rejection; ATE 0.38 / 0.43 / 0.64 / 0.44 % of the distance
+    reject_window: int = Field(30, ge=0)
+    reject_tol: float = Field(0.05, gt=0)
+    reject_min_support: int = Field(3, ge=1)
 
 
 class GraphConfig(_Frozen):

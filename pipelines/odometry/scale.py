@@ -8,14 +8,17 @@ Every VO pair has its own unit (its baseline, see vo.py). The paper smooths over
 one unit; here each estimate is first carried into the unit of the keyframe it smooths through
 the pairs' unit ratios (:func:`pair_ratios`: tracks seen by two consecutive pairs are one scene
 point, measured 0.2-0.3 % median error per link on simulator logs), then the window (centred:
-offline there is no lag) is averaged robustly (:func:`smooth_scales`).
+offline there is no lag) is averaged (:func:`smooth_scales`).
 
 The sonar returns the NEAREST terrain in its cone while the paper averages |p| over the cone:
 over flat ground at altitude h the cone mean is about 1.08 h (points uniform over the cone's
 footprint), so the paper's ratio overestimates s by several percent. ``estimator='nearest'``
 uses a low percentile of |p| instead, which models the sensor; 'paper' keeps the paper's mean.
 Where the nearest terrain carries no VO point (a textureless rock) the estimate is too high,
-never too low, for as long as the rock is in the cone: the robust window rejects such runs.
+never too low, for as long as the rock is in the cone (10-20 keyframes, longer than the paper's
+window of 10): such estimates are invalid readings like an out-of-range one. They are found
+against a wider one-sided reference (:func:`consistent_estimates`: the lowest cluster holding
+a third of 30 carried estimates) and dropped before the paper's mean over H = 10.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from pipelines.odometry.vo import VOKeyframes
 __all__ = [
     "cone_points",
     "cone_points_both_pairs",
+    "consistent_estimates",
     "keyframe_scales",
     "pair_ratios",
     "scale_estimate",
@@ -155,6 +159,23 @@ def _shorth_location(c: F64, tol: float) -> tuple[float, int]:
     return (float(np.mean(inl)) if len(inl) else v), int(len(inl))
 
 
+def _lowest_mode_location(c: F64, tol: float, frac: float = 1 / 3) -> tuple[float, int]:
+    """Location of log estimates ``c`` where the spoiled ones are all too high: the lowest
+    interval of width ``2 tol`` holding at least ``frac`` of them, refined to the mean of those
+    within ``tol`` (three times). Returns (location, number of supporting estimates)."""
+    c = np.sort(c)
+    n = len(c)
+    hi = np.searchsorted(c, c + 2 * tol, side="right")
+    count = hi - np.arange(n)
+    enough = count >= max(int(np.ceil(frac * n)), 1)
+    i = int(np.argmax(enough)) if enough.any() else int(np.argmax(count))
+    v = float(np.mean(c[i : hi[i]]))
+    for _ in range(3):
+        inl = c[np.abs(c - v) <= tol]
+        v = float(np.mean(inl)) if len(inl) else v
+    return v, int(np.sum(np.abs(c - v) <= tol))
+
+
 def smooth_scales(
     s_hat: F64,
     rho: F64,
@@ -169,11 +190,12 @@ def smooth_scales(
 
     Offline the window is centred: the ``horizon`` estimates nearest to k (in keyframes) linked
     to it by a chain of finite ratios. ``statistic``: 'mean' (the paper's) or 'median' of the
-    carried log estimates, or 'shorth' (the mean of the half of them in the shortest interval,
-    refined to those within ``inlier_tol`` in log): robust to the runs of estimates the sonar
-    spoils by ranging on a textureless rock no VO point lies on (always too high, for several
-    keyframes in a row). NaN where no estimate is linked or fewer than ``min_support``
-    estimates agree with the shorth.
+    carried log estimates, 'shorth' (the mean of the half of them in the shortest interval,
+    refined to those within ``inlier_tol`` in log) or 'lowest' (the lowest cluster holding a
+    third of them, :func:`_lowest_mode_location`): both robust to the runs of estimates the
+    sonar spoils by ranging on a textureless rock no VO point lies on (always too high, for
+    several keyframes in a row), 'lowest' to runs of up to two thirds of the window. NaN where
+    no estimate is linked or fewer than ``min_support`` estimates agree with the location.
     """
     n = len(s_hat)
     out = np.full(n, np.nan)
@@ -196,11 +218,35 @@ def smooth_scales(
                 v, support = float(np.mean(c)), len(c)
             elif statistic == "median":
                 v, support = float(np.median(c)), len(c)
+            elif statistic == "lowest":
+                v, support = _lowest_mode_location(c, inlier_tol)
             else:
                 v, support = _shorth_location(c, inlier_tol)
             if support >= min_support:
                 out[start + i] = float(np.exp(v + cum[i]))
         start = end
+    return out
+
+
+def consistent_estimates(
+    s_hat: F64,
+    rho: F64,
+    window: int = 30,
+    tol: float = 0.05,
+    inlier_tol: float = 0.04,
+    min_support: int = 3,
+) -> NDArray[np.bool_]:
+    """Estimates that agree with their neighbourhood: within ``tol`` (log, about a fraction)
+    of the lowest well-supported cluster of the ``window`` nearest carried estimates
+    (:func:`smooth_scales` with 'lowest': spoiled estimates are too high). Where
+    that reference has fewer than ``min_support`` agreeing estimates (a short linked run) an
+    estimate is kept: there is nothing to judge it against. False where ``s_hat`` is NaN.
+    """
+    ok = np.isfinite(s_hat) & (s_hat > 0)
+    ref = smooth_scales(s_hat, rho, window, "lowest", inlier_tol, min_support)
+    have_ref = np.isfinite(ref)
+    dev = np.abs(np.log(np.where(ok & have_ref, s_hat, 1.0) / np.where(have_ref, ref, 1.0)))
+    out: NDArray[np.bool_] = ok & (~have_ref | (dev <= tol))
     return out
 
 
@@ -221,8 +267,9 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
 
     Returns (raw, smoothed): raw = one estimate per keyframe (:func:`scale_estimate` over the
     points of both pairs that see keyframe k, if ``cfg.both_pairs``), smoothed =
-    :func:`smooth_scales` over ``cfg.horizon`` estimates (raw again if ``cfg.horizon`` <= 1).
-    Both NaN where untracked or without an estimate.
+    :func:`smooth_scales` over ``cfg.horizon`` estimates, those that disagree with a
+    ``cfg.reject_window`` reference left out (:func:`consistent_estimates`; 0: none left out);
+    raw again if ``cfg.horizon`` <= 1. Both NaN where untracked or without an estimate.
     """
     rho = pair_ratios(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
                       cfg.min_shared_tracks)  # fmt: skip
@@ -237,6 +284,11 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
     raw = keyframe_scales(pts, kf.tracked, range_m, cfg)
     if cfg.horizon <= 1:
         return raw, raw.copy()
-    sm = smooth_scales(raw, rho, cfg.horizon, cfg.statistic, cfg.inlier_tol, cfg.min_support)
+    use = raw
+    if cfg.reject_window > 1:
+        keep = consistent_estimates(raw, rho, cfg.reject_window, cfg.reject_tol, cfg.inlier_tol,
+                                    cfg.reject_min_support)  # fmt: skip
+        use = np.where(keep, raw, np.nan)
+    sm = smooth_scales(use, rho, cfg.horizon, cfg.statistic, cfg.inlier_tol, cfg.min_support)
     sm[~kf.tracked] = np.nan
     return raw, sm

@@ -107,6 +107,11 @@ class OptimConfig(_Frozen):
     lambda_1: float = Field(1.0, ge=0)
     #: weight of the negative-entropy (confidence) penalty
     lambda_2: float = Field(0.1, ge=0)
+    #: weigh each example by its class's training frequency ** -class_balance, per head
+    #: (loss.class_weights): 0 is the paper's plain loss; 1 gives every class equal total
+    #: weight, so the rare turns and pitch-ups that avoid a coral head are not drowned out by
+    #: "straight on"
+    class_balance: float = Field(0.0, ge=0, le=1)
     #: which epoch's weights become the run's model (``model.safetensors``): the lowest
     #: validation loss (NLL of the MC-mean predictions, both heads), the highest validation
     #: accuracy (mean of yaw and pitch), or the last epoch; the last stays in the checkpoint

@@ -10,14 +10,36 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+import torch
 import torch.nn.functional as F
+from numpy.typing import ArrayLike
 from torch import Tensor
 
-__all__ = ["head_loss", "policy_loss", "LossParts"]
+__all__ = ["class_weights", "head_loss", "policy_loss", "LossParts"]
 
 
-def head_loss(logits: Tensor, target: Tensor, *, label_smoothing: float, lambda_2: float) -> Tensor:
-    """Mean over examples (and MC samples) of CE with label smoothing + lambda_2 (-entropy).
+def class_weights(labels: ArrayLike, n_classes: int, balance: float) -> Tensor:
+    """Per-class loss weights ``w_c`` proportional to ``freq_c ** -balance`` (0: all 1; 1: every
+    class weighs as much in total), scaled so the mean weight over ``labels`` is 1. Classes
+    absent from ``labels`` get the largest present weight."""
+    y = np.asarray(labels, dtype=np.int64).ravel()
+    freq = np.bincount(y, minlength=n_classes)[:n_classes].astype(np.float64) / max(len(y), 1)
+    w = np.ones(n_classes)
+    present = freq > 0
+    if balance > 0 and present.any():
+        w[present] = freq[present] ** -balance
+        w[~present] = w[present].max()
+        w /= float(np.sum(freq * w))
+    return torch.tensor(w, dtype=torch.float32)
+
+
+def head_loss(
+    logits: Tensor, target: Tensor, *, label_smoothing: float, lambda_2: float,
+    weight: Tensor | None = None,
+) -> Tensor:  # fmt: skip
+    """Mean over examples (and MC samples) of CE with label smoothing + lambda_2 (-entropy),
+    each example weighted by ``weight[target]`` when given (:func:`class_weights`).
 
     ``logits`` (..., C), ``target`` class indices (...,) int64 in [0, C).
     """
@@ -26,7 +48,10 @@ def head_loss(logits: Tensor, target: Tensor, *, label_smoothing: float, lambda_
     q = F.one_hot(target, c).to(logp.dtype) * (1 - label_smoothing) + label_smoothing / c
     ce = -(q * logp).sum(-1)
     neg_entropy = (logp.exp() * logp).sum(-1)
-    return (ce + lambda_2 * neg_entropy).mean()
+    per = ce + lambda_2 * neg_entropy
+    if weight is not None:
+        per = per * weight.to(per.dtype)[target]
+    return per.mean()
 
 
 @dataclass(frozen=True)
@@ -46,11 +71,16 @@ def policy_loss(
     label_smoothing: float,
     lambda_1: float,
     lambda_2: float,
+    weights: tuple[Tensor, Tensor] | None = None,
 ) -> LossParts:
-    """``l(yaw) + l(pitch) + lambda_1 * reg``; logits (S, B, 7), targets (B,)."""
+    """``l(yaw) + l(pitch) + lambda_1 * reg``; logits (S, B, 7), targets (B,); ``weights``:
+    per-class weights of the yaw and pitch heads (:func:`class_weights`), or None."""
     s = yaw_logits.shape[0]
     yt = yaw_target.unsqueeze(0).expand(s, -1)
     pt = pitch_target.unsqueeze(0).expand(s, -1)
-    kw = {"label_smoothing": label_smoothing, "lambda_2": lambda_2}
-    pred = head_loss(yaw_logits, yt, **kw) + head_loss(pitch_logits, pt, **kw)
+    wy, wp = weights if weights is not None else (None, None)
+    ls, l2 = label_smoothing, lambda_2
+    pred = head_loss(yaw_logits, yt, label_smoothing=ls, lambda_2=l2, weight=wy) + head_loss(
+        pitch_logits, pt, label_smoothing=ls, lambda_2=l2, weight=wp
+    )
     return LossParts(pred + lambda_1 * reg, pred, reg)

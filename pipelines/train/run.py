@@ -37,9 +37,9 @@ from pipelines.train.errors import CheckpointError, ConfigError
 from pipelines.train.evaluate import evaluate_model, predict_dataset
 from pipelines.train.inference import MCPolicy
 from pipelines.train.lake_io import read_lake_data, write_run_row
-from pipelines.train.loss import policy_loss
+from pipelines.train.loss import class_weights, policy_loss
 from pipelines.train.metrics import accuracy
-from pipelines.train.model import PolicyNet, build_model
+from pipelines.train.model import N_CLASSES, PolicyNet, build_model
 from pipelines.train.selection import best_index, metric_value, should_stop
 from pipelines.version import PIPELINE_VERSION, code_version
 
@@ -152,8 +152,10 @@ def train_step(
     step: int,
     rank: int = 0,
     world: int = 1,
+    weights: tuple[Tensor, Tensor] | None = None,
 ) -> float:
     """One optimiser step on this process's part of a global batch; the global mean loss.
+    ``weights``: per-class loss weights of the yaw and pitch heads (loss.class_weights).
 
     The dropout noise is drawn for the whole global batch from (seed, step) and sliced, so
     the step does not depend on how the batch is split across processes.
@@ -170,6 +172,7 @@ def train_step(
     parts = policy_loss(
         yl, pl_, yaw, pitch, reg,
         label_smoothing=o.label_smoothing, lambda_1=o.lambda_1, lambda_2=o.lambda_2,
+        weights=weights,
     )  # fmt: skip
     opt.zero_grad(set_to_none=True)
     parts.total.backward()  # type: ignore[no-untyped-call]
@@ -291,6 +294,17 @@ def _train(
     train_ds = PolicyDataset(data.train, cfg.data, cfg.augment, seed=seed, goal_mode=mode)
     val_ds = PolicyDataset(data.val, cfg.data, None, seed=seed, goal_mode=mode, epoch_offset=0)
     n_train = len(data.train)
+    yaw_seen = data.train.yaw_idx  # as the loss sees them: mirrored half the time with hflip
+    if cfg.augment.enabled and cfg.augment.hflip:
+        yaw_seen = np.r_[yaw_seen, N_CLASSES - 1 - yaw_seen]
+    loss_weights = (
+        (
+            class_weights(yaw_seen, N_CLASSES, o.class_balance),
+            class_weights(data.train.pitch_idx, N_CLASSES, o.class_balance),
+        )
+        if o.class_balance > 0
+        else None
+    )
     images, train_time = 0, 0.0
 
     bar = _progress(progress and rank == 0)
@@ -325,6 +339,7 @@ def _train(
                         step=step,
                         rank=rank,
                         world=world,
+                        weights=loss_weights,
                     )  # fmt: skip
                 )
                 step += 1

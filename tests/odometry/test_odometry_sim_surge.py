@@ -14,8 +14,8 @@ from pipelines.odometry.run import run_odometry_eval
 from pipelines.sim import World, swim
 from storage import Lake
 
-#: seed 2 for 170 s with the default config: ATE 0.48 % of 82 m (onboard 7.16 %, VO-only
-#: 3.10 %, dead reckoning 7.15 %), depth RMSE 0.6 cm, scale within 5 % on 93.8 % of 503 tracked
+#: seed 2 for 170 s with the default config: ATE 0.57 % of 82 m (onboard 7.16 %, VO-only
+#: 3.44 %, dead reckoning 7.15 %), depth RMSE 0.6 cm, scale within 5 % on 99.2 % of 503 tracked
 #: keyframes. Short logs are at the mercy of their outages: with the earlier still-water
 #: graph, seeds 3 and 11 for 170 s gave 1.32 % and 1.12 %.
 SEED = 2
@@ -45,5 +45,6 @@ def test_surge_log_end_to_end_acceptance(tmp_path: Path) -> None:
     assert Path(ev.plot).stat().st_size > 10_000
 
 
-#: the default ScaleConfig (H = 10 smoothing): 0.938 measured on this log (per-pair: 0.865)
-WITHIN_5PCT_MIN = 0.88
+#: the default ScaleConfig (H = 10 mean after rejecting inconsistent estimates): 0.992 measured
+#: on this log (shorth of 10 without rejection: 0.938; per-pair: 0.865)
+WITHIN_5PCT_MIN = 0.95

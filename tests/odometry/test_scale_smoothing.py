@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipelines.odometry.evaluation import scale_accuracy, true_scales
-from pipelines.odometry.scale import pair_ratios, smooth_scales
+from pipelines.odometry.scale import consistent_estimates, pair_ratios, smooth_scales
 
 
 def _pairs(baselines: list[float], seed: int = 0) -> tuple[list, list, np.ndarray, np.ndarray]:
@@ -110,3 +110,20 @@ def test_scale_accuracy_known_answer() -> None:
     assert a.within_5pct_estimated == pytest.approx((n - 6) / (n - 4))
     assert a.abs_err_median == pytest.approx(0.0, abs=1e-12)
     assert 0.049 <= a.abs_err_p95 <= 0.10
+
+
+def test_a_run_longer_than_the_window_is_rejected_before_the_paper_mean() -> None:
+    s_true, rho, s_hat = _series(120, seed=3)
+    spoiled = s_hat.copy()
+    spoiled[40:56] *= 1.3  # 16 in a row: more than the paper's window of 10 holds
+    keep = consistent_estimates(spoiled, rho, window=30, tol=0.05)
+    assert not keep[40:56].any()
+    assert keep[:40].mean() > 0.9 and keep[56:].mean() > 0.9  # 2 % noise: about 2 sigma
+    plain = smooth_scales(spoiled, rho, 10, "mean")
+    cleaned = smooth_scales(np.where(keep, spoiled, np.nan), rho, 10, "mean")
+    assert np.max(np.abs(plain[40:56] / s_true[40:56] - 1)) > 0.2
+    assert np.max(np.abs(cleaned / s_true - 1)) < 0.05
+    # a short linked run has no reference to judge by: its estimates are kept
+    short = np.full(6, 5.0)
+    assert consistent_estimates(short, np.r_[np.nan, np.ones(5)], window=30, min_support=10).all()
+    assert not consistent_estimates(np.r_[np.nan, short], np.r_[np.nan, np.nan, np.ones(5)])[0]

@@ -16,7 +16,7 @@ from pipelines.train.checkpoint import load_weights, save_weights
 from pipelines.train.concrete_dropout import ConcreteDropout
 from pipelines.train.config import ModelConfig, load_config, preset
 from pipelines.train.errors import CheckpointError, ConfigError
-from pipelines.train.loss import head_loss
+from pipelines.train.loss import class_weights, head_loss
 from pipelines.train.metrics import confusion_matrix, expected_calibration_error
 from pipelines.train.model import build_model
 
@@ -242,3 +242,25 @@ def test_to_tensor_and_collate_match_torch() -> None:
     ]  # fmt: skip
     for a, b in zip(collate(items), default_collate(items), strict=True):
         assert a.dtype == b.dtype and torch.equal(a, b)
+
+
+def test_class_weights_balance_the_heads_classes() -> None:
+    labels = np.r_[np.full(80, 3), np.full(15, 2), np.full(5, 4)]  # "straight on" dominates
+    assert torch.equal(class_weights(labels, 7, 0.0), torch.ones(7))
+    w = class_weights(labels, 7, 1.0).double()
+    per_example = w[torch.from_numpy(labels)]
+    assert float(per_example.mean()) == pytest.approx(1.0)
+    totals = [float(per_example[torch.from_numpy(labels == c)].sum()) for c in (2, 3, 4)]
+    assert totals == pytest.approx([totals[0]] * 3)  # every present class weighs the same
+    assert float(w[0]) == pytest.approx(float(w.max()))  # absent: the largest weight
+    half = class_weights(labels, 7, 0.5)
+    assert float(half[3]) < 1.0 < float(half[2]) < float(half[4])
+    logits = torch.randn(2, 100, 7, generator=torch.Generator().manual_seed(0))
+    target = torch.from_numpy(labels).expand(2, -1)
+    kw = {"label_smoothing": 0.1, "lambda_2": 0.1}
+    plain = head_loss(logits, target, **kw)
+    assert torch.allclose(head_loss(logits, target, weight=torch.ones(7), **kw), plain)
+    weighted = head_loss(logits, target, weight=half, **kw)
+    per = [float(head_loss(logits[:, i : i + 1], target[:, i : i + 1], **kw)) for i in range(100)]
+    expect = np.mean(np.asarray(per) * half.numpy()[labels])
+    assert float(weighted) == pytest.approx(expect, rel=1e-5)

@@ -317,3 +317,13 @@ def test_early_stopping_and_select_choices(bc_lake: Path, tmp_path: Path) -> Non
     )
     mean_acc = [(h["val_acc_yaw"] + h["val_acc_pitch"]) / 2 for h in hist]
     assert acc.selected_epoch == int(np.argmax(mean_acc))
+
+
+@pytest.mark.slow
+def test_class_balance_trains_another_model(bc_lake: Path, bc_run: Path, tmp_path: Path) -> None:
+    cfg = TINY.with_overrides(optim={"class_balance": 1.0})
+    s = run_train(bc_lake, out_dir=tmp_path / "bal", config=cfg)
+    assert s.finished and s.run_id != bc_run.name  # the config is part of the run's identity
+    assert s.weights_sha256 != _sha(bc_run / "model.safetensors")
+    again = run_train(bc_lake, out_dir=tmp_path / "bal2", config=cfg)
+    assert again.weights_sha256 == s.weights_sha256  # still deterministic
