@@ -37,7 +37,8 @@ def register(app: typer.Typer) -> None:
         for r in summary.logs:
             console.print(
                 f"{r.log_id}: {r.n_keyframes} keyframes (VO tracked {r.vo_tracked_frac:.0%}, "
-                f"scale from {r.scale_source}), poses {r.n_poses_frame} frame + {r.n_poses_rate} "
+                f"scale from {r.scale_source}, speed-prior sigma "
+                f"{r.water_speed_sigma_mps:.2f} m/s), poses {r.n_poses_frame} frame + {r.n_poses_rate} "
                 f"rate, solver {r.solver}; VO {r.vo_s:.1f} s, build {r.build_s:.1f} s, "
                 f"solve {r.solve_s:.1f} s"
             )

@@ -88,7 +88,17 @@ class GraphConfig(_Frozen):
     #: 0.43 / 0.56 / 1.10 % without the current state (False), whose still-water assumption
     #: turns the steady current into drift through long VO outages
     current_model: bool = True
+    #: sigma of the speed prior (water speed along the nose vs the thrust); with
+    #: water_speed_sigma_auto this is its cap
     water_speed_sigma_mps: float = Field(0.5, gt=0)
+    #: measure the fast water motion (the surge) the speed prior must cover from the VO-tracked
+    #: stretches (graph.water_speed_sigma): still water gets the floor, a surge the cap. On a
+    #: 5-minute sandy log (long VO outages): ATE 0.51 % vs 0.72 % of the distance and a top
+    #: speed of 0.423 m/s vs 0.466 (true 0.41); surge logs are unchanged (measured 0.30-0.34
+    #: m/s RMS: the cap)
+    water_speed_sigma_auto: bool = True
+    water_speed_floor_mps: float = Field(0.05, gt=0)
+    water_speed_gain: float = Field(2.0, gt=0)
     current_rw_mps: float = Field(3e-4, gt=0, description="m/s per sqrt(s), horizontal")
     current_rw_vertical_mps: float = Field(0.01, gt=0, description="m/s per sqrt(s)")
     current_prior_sigma_mps: float = Field(0.1, gt=0)

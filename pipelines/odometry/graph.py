@@ -35,6 +35,8 @@ __all__ = [
     "state_measurement_factors",
     "preintegrate",
     "imu_params",
+    "fast_water_speed_rms",
+    "water_speed_sigma",
 ]
 
 F64 = NDArray[np.float64]
@@ -80,6 +82,40 @@ class StateFactors:
     pim: gtsam.PreintegratedCombinedMeasurements | None
     #: the non-unary part of ``factors`` (IMU, VO, current random walk)
     links: gtsam.NonlinearFactorGraph = field(default_factory=gtsam.NonlinearFactorGraph)
+
+
+def fast_water_speed_rms(inp: GraphInputs, thrust_mps: float, window: int = 61) -> float:
+    """RMS (m/s) of the fast part of the horizontal water-speed residual ``v - R (u, 0, 0)``
+    over VO-tracked keyframes: ``v`` the metric VO velocity in the world frame (initial
+    attitudes), its slow part (the steady current) a running median over ``window`` tracked
+    keyframes. A surge of amplitude a gives about a / sqrt(2); still water the VO's own noise.
+    NaN with fewer than ``window`` tracked keyframes."""
+    k = np.flatnonzero(inp.vo_ok[1:]) + 1
+    if len(k) < window:
+        return float("nan")
+    from scipy.ndimage import median_filter
+
+    dt = inp.t[k] - inp.t[k - 1]
+    v = np.einsum("nij,nj->ni", inp.init_r[k - 1], inp.vo_t[k]) / dt[:, None]
+    nose = 0.5 * (inp.init_r[k - 1][:, :, 0] + inp.init_r[k][:, :, 0])
+    res = v[:, :2] - thrust_mps * nose[:, :2]
+    fast = res - median_filter(res, size=(window, 1), mode="nearest")
+    return float(np.sqrt(np.mean(np.sum(fast**2, axis=1))))
+
+
+def water_speed_sigma(inp: GraphInputs, cfg: GraphConfig) -> float:
+    """The speed prior's sigma (m/s): ``cfg.water_speed_sigma_mps``, or with
+    ``cfg.water_speed_sigma_auto`` ``water_speed_gain`` x :func:`fast_water_speed_rms` (the
+    residual is correlated over seconds, so its white-noise equivalent is larger than its
+    RMS), between ``water_speed_floor_mps`` and ``water_speed_sigma_mps``; the cap where
+    too little VO tracked to measure it."""
+    cap = cfg.water_speed_sigma_mps
+    if not cfg.water_speed_sigma_auto:
+        return cap
+    rms = fast_water_speed_rms(inp, cfg.thrust_speed_mps)
+    if not np.isfinite(rms):
+        return cap
+    return float(np.clip(cfg.water_speed_gain * rms, cfg.water_speed_floor_mps, cap))
 
 
 def imu_params(cfg: GraphConfig) -> gtsam.PreintegrationCombinedParams:

@@ -24,7 +24,7 @@ from pipelines.odometry.evaluation import (
     vo_only_track,
 )
 from pipelines.odometry.geometry import R_BC_DOWN, matrix_from_quat, quat_from_matrix
-from pipelines.odometry.graph import GraphInputs
+from pipelines.odometry.graph import GraphInputs, water_speed_sigma
 from pipelines.odometry.plots import plot_trajectories
 from pipelines.odometry.prepare import (
     dead_reckoning,
@@ -65,6 +65,8 @@ class LogResult:
     marginals_s: float
     scale_source: str
     warnings: tuple[str, ...] = ()
+    #: the speed prior's sigma the graph used (m/s; graph.water_speed_sigma)
+    water_speed_sigma_mps: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -369,6 +371,8 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
     scale_s, scale_raw, source = prep.scale_est, prep.scale_raw, prep.vo_source
     warnings = list(prep.warnings)
     vo_r = inp.vo_r
+    if g.current_model:
+        g = g.model_copy(update={"water_speed_sigma_mps": water_speed_sigma(inp, g)})
     try:
         sol = solve(inp, g, cfg.solver)
     except RuntimeError as e:
@@ -405,7 +409,7 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
     return LogResult(
         log_id, len(kf), float(kf.tracked.mean()), len(t_front), len(t_rate), sol.solver,
         prep.vo_s, sol.build_s, sol.solve_s, sol.marginals_s, prep.scale_source,
-        tuple(warnings),
+        tuple(warnings), g.water_speed_sigma_mps,
     )  # fmt: skip
 
 

@@ -13,7 +13,13 @@ from hypothesis import strategies as st
 
 from pipelines.odometry.config import GraphConfig, ScaleConfig
 from pipelines.odometry.geometry import triad
-from pipelines.odometry.graph import GraphInputs, imu_params, preintegrate
+from pipelines.odometry.graph import (
+    GraphInputs,
+    fast_water_speed_rms,
+    imu_params,
+    preintegrate,
+    water_speed_sigma,
+)
 from pipelines.odometry.run import _find_hard_iron
 from pipelines.odometry.scale import keyframe_scales, scale_estimate, sonar_at
 from pipelines.odometry.solvers import solve
@@ -106,8 +112,8 @@ def test_hard_iron_comes_from_the_calibration_never_the_true_offset() -> None:
     assert _find_hard_iron(del_est) is None
 
 
-def _inputs(seconds: float, gap: bool) -> tuple[GraphInputs, np.ndarray]:
-    s = simulate_swim(seconds, seed=3)
+def _inputs(seconds: float, gap: bool, current_amp: float = 0.3) -> tuple[GraphInputs, np.ndarray]:
+    s = simulate_swim(seconds, seed=3, current_amp=current_amp)
     idx = np.arange(0, len(s.t), 20)
     n = len(idx)
     rng = np.random.default_rng(0)
@@ -143,3 +149,18 @@ def test_solvers_recover_trajectory_and_sigmas_grow_in_outage(solver: str) -> No
     assert sol.sigma_p[in_gap, 0].mean() > sol.sigma_p[before, 0].mean()
     step = np.linalg.norm(np.diff(sol.p, axis=0), axis=1) / np.diff(inp.t)
     assert step.max() < 1.5  # never faster than the robot could swim (thrust + current)
+
+
+def test_speed_prior_sigma_measures_the_fast_current() -> None:
+    cfg = GraphConfig()
+    still, _ = _inputs(120.0, gap=False, current_amp=0.0)
+    surge, _ = _inputs(120.0, gap=False, current_amp=0.3)
+    rms = fast_water_speed_rms(surge, cfg.thrust_speed_mps)
+    assert 0.6 * 0.3 / np.sqrt(2) < rms < 1.4 * 0.3 / np.sqrt(2)  # a sine's RMS
+    assert fast_water_speed_rms(still, cfg.thrust_speed_mps) < 0.05
+    assert water_speed_sigma(still, cfg) == pytest.approx(cfg.water_speed_floor_mps)
+    assert water_speed_sigma(surge, cfg) == pytest.approx(min(2 * rms, 0.5))
+    fixed = cfg.model_copy(update={"water_speed_sigma_auto": False})
+    assert water_speed_sigma(still, fixed) == cfg.water_speed_sigma_mps
+    few = _inputs(5.0, gap=False)[0]  # too little VO to measure: the cap
+    assert water_speed_sigma(few, cfg) == cfg.water_speed_sigma_mps
