@@ -41,9 +41,13 @@ def classes_from_probs(
     yaw_probs: np.ndarray,
     pitch_probs: np.ndarray,
     rng: np.random.Generator | None = None,
+    *,
+    mean: bool = False,
 ) -> tuple[int, int]:
-    """Turn two distributions over ``-3..3`` into classes: argmax, or a sample when ``rng``
-    is given (seeded by the caller, so runs stay deterministic)."""
+    """Turn two distributions over ``-3..3`` into classes: argmax, a sample when ``rng`` is
+    given (seeded by the caller, so runs stay deterministic), or with ``mean`` the expected
+    class rounded (a command proportional to the distribution's mean: a pitch-up that is
+    likely but never the single most likely class still moves the robot)."""
     out: list[int] = []
     for name, p in (("yaw_probs", yaw_probs), ("pitch_probs", pitch_probs)):
         q = np.asarray(p, dtype=np.float64).reshape(-1)
@@ -53,6 +57,9 @@ def classes_from_probs(
         if s <= 0:
             raise ValueError(f"{name} sums to {s}, expected a positive total")
         q = q / s
+        if mean:
+            out.append(int(np.clip(np.rint(float(q @ ACTION_CLASSES)), -3, 3)))
+            continue
         idx = int(np.argmax(q)) if rng is None else int(rng.choice(N_CLASSES, p=q))
         out.append(idx - 3)
     return out[0], out[1]

@@ -92,8 +92,9 @@ class EpisodeConfig(BaseModel):
     time_slack: float = Field(3.0, ge=1.0)
     time_margin_s: float = Field(20.0, ge=0.0)
     speed_mps: float = Field(0.41, gt=0.0, description="nominal forward speed for the limit")
-    action: Literal["argmax", "sample"] = Field(
-        "argmax", description="class from the distributions: argmax, or a seeded sample"
+    action: Literal["argmax", "sample", "mean"] = Field(
+        "argmax",
+        description="class from the distributions: argmax, a seeded sample, or the rounded mean",
     )
     edge_margin_m: float = Field(1.0, ge=0.0, description="closer to the map edge ends it")
     start_altitude_m: float = Field(1.5, gt=0.0, description="start this high above terrain")

@@ -97,7 +97,7 @@ def run_episode(
     while reason is None:
         try:
             yaw_p, pitch_p = policy.predict(obs["image"], obs["goal"].astype(np.float64))
-            yc, pc = classes_from_probs(yaw_p, pitch_p, rng)
+            yc, pc = classes_from_probs(yaw_p, pitch_p, rng, mean=action == "mean")
         except ValueError as e:
             raise PolicyError(f"{type(policy).__name__}: {e}") from e
         obs, _, term, trunc, info = env.step(np.array([yc + 3, pc + 3]))

@@ -109,6 +109,11 @@ def test_classes_from_probs() -> None:
     assert set(draws) <= {-2, 0, 2} and 0.6 < np.mean(np.array(draws) == 2) < 0.8
     with pytest.raises(ValueError, match="yaw_probs"):
         classes_from_probs(np.ones(5), p)
+    # the rounded mean: 0.1 * -2 + 0.7 * 2 = 1.2 -> 1; a likely climb that never wins the argmax
+    climb = np.array([0.0, 0.0, 0.0, 0.45, 0.2, 0.2, 0.15])
+    assert classes_from_probs(p, climb, mean=True) == (1, 1)
+    assert classes_from_probs(p, climb) == (2, 0)
+    assert classes_from_probs(one_hot(-3), one_hot(3), mean=True) == (-3, 3)
 
 
 def test_swim_with_policy_and_goals_logs_policy_source(calm_world: World) -> None:
