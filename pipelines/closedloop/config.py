@@ -92,9 +92,14 @@ class EpisodeConfig(BaseModel):
     time_slack: float = Field(3.0, ge=1.0)
     time_margin_s: float = Field(20.0, ge=0.0)
     speed_mps: float = Field(0.41, gt=0.0, description="nominal forward speed for the limit")
+    #: how a policy's two distributions become classes: the expected class rounded ('mean': a
+    #: command proportional to the distribution, as the paper converts its predictions to
+    #: actuator commands), the most likely class, or a seeded sample. The medium-scale gc over
+    #: the 30 Reef pairs: 'mean' reached 0.97 with 0.03 collisions, 'argmax' 0.47 with 0.23
+    #: (its pitch argmax stayed 'level' on every step: the climbs were likely, never likeliest)
     action: Literal["argmax", "sample", "mean"] = Field(
-        "argmax",
-        description="class from the distributions: argmax, a seeded sample, or the rounded mean",
+        "mean",
+        description="class from the distributions: the rounded mean, argmax, or a seeded sample",
     )
     edge_margin_m: float = Field(1.0, ge=0.0, description="closer to the map edge ends it")
     start_altitude_m: float = Field(1.5, gt=0.0, description="start this high above terrain")

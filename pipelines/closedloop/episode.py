@@ -66,7 +66,7 @@ def run_episode(
     mission: Mission,
     *,
     seed: int,
-    action: str = "argmax",
+    action: str = "mean",
     max_steps: int | None = None,
 ) -> EpisodeResult:
     """Drive ``policy`` through ``mission`` in ``env`` until the episode ends."""

@@ -147,7 +147,7 @@ def build_missions(
 
 
 def evaluate(
-    env: NavEnv, policy: Policy, missions: list[Mission], *, seed: int, action: str = "argmax"
+    env: NavEnv, policy: Policy, missions: list[Mission], *, seed: int, action: str = "mean"
 ) -> list[EpisodeResult]:
     """Every mission once, episode ``i`` seeded :func:`episode_seed` (seed, i)."""
     return [
