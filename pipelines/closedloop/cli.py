@@ -140,7 +140,10 @@ def experiment_paper(
     seed: Annotated[int, typer.Option(help="seed of everything")] = 0,
     quick: Annotated[bool, typer.Option(help="toy scale (minutes), for tests")] = False,
     scale: Annotated[
-        str, typer.Option(help="quick (minutes) | medium (~30 min on 2 cores) | paper (hours)")
+        str,
+        typer.Option(
+            help="quick (minutes) | medium (~30 min on 2 cores) | large (~75 min) | paper (hours)"
+        ),
     ] = "paper",
 ) -> None:
     """Phase 1 expert + BC, phase 2 exploration logs + relabel, phase 3 gc + evaluation.

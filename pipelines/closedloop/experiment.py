@@ -113,6 +113,17 @@ class ExperimentConfig(BaseModel):
         )  # fmt: skip
 
     @classmethod
+    def large(cls, seed: int = 0) -> ExperimentConfig:
+        """:meth:`medium` with the paper's amount of data: 60 simulated minutes of expert logs
+        (21,600 samples at 6 Hz) and 60 of exploration, 15 epochs (about 75 minutes here)."""
+        m = cls.medium(seed)
+        over = deep_merge(dict(m.train_overrides), {"optim": {"epochs": 15}})
+        return m.model_copy(update={
+            "expert_logs": 12, "expert_minutes": 5.0, "explore_logs": 12,
+            "explore_minutes": 5.0, "plain_logs": 2, "train_overrides": over,
+        })  # fmt: skip
+
+    @classmethod
     def scale(cls, name: str, seed: int = 0) -> ExperimentConfig:
         """The preset of :data:`SCALES` called ``name``."""
         if name not in SCALES:
@@ -136,6 +147,7 @@ class ExperimentConfig(BaseModel):
 SCALES: dict[str, Callable[[int], ExperimentConfig]] = {
     "quick": ExperimentConfig.quick,
     "medium": ExperimentConfig.medium,
+    "large": ExperimentConfig.large,
     "paper": lambda seed: ExperimentConfig(seed=seed),
 }
 
