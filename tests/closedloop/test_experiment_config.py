@@ -10,8 +10,11 @@ from pipelines.closedloop.experiment import SCALES, ExperimentConfig
 
 
 def test_scales_and_phase_key() -> None:
-    assert set(SCALES) == {"quick", "medium", "paper"}
+    assert set(SCALES) == {"quick", "medium", "large", "paper"}
     med = ExperimentConfig.scale("medium", seed=2)
+    large = ExperimentConfig.scale("large", seed=2)
+    assert large.expert_logs * large.expert_minutes == 60.0 and large.phase_key() != med.phase_key()
+    assert large.gc_tau == med.gc_tau and large.episode == med.episode  # only the data grows
     assert med.seed == 2 and med.trials == 30 and med.n_waypoints == 10
     # the evaluation's fields do not change the key of the cached data and training ...
     ev = med.model_copy(update={"trials": 5, "episode": EpisodeConfig(time_slack=1.0)})
