@@ -142,7 +142,7 @@ def experiment_paper(
     scale: Annotated[
         str,
         typer.Option(
-            help="quick (minutes) | medium (~30 min on 2 cores) | large (~75 min) | paper (hours)"
+            help="quick (minutes) | medium (~30 min on 2 cores) | large (~40 min) | paper (hours)"
         ),
     ] = "paper",
 ) -> None:

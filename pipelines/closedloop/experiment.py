@@ -115,7 +115,7 @@ class ExperimentConfig(BaseModel):
     @classmethod
     def large(cls, seed: int = 0) -> ExperimentConfig:
         """:meth:`medium` with the paper's amount of data: 60 simulated minutes of expert logs
-        (21,600 samples at 6 Hz) and 60 of exploration, 15 epochs (about 75 minutes here)."""
+        (21,600 samples at 6 Hz) and 60 of exploration, 15 epochs (40 minutes on 2 shared cores)."""
         m = cls.medium(seed)
         over = deep_merge(dict(m.train_overrides), {"optim": {"epochs": 15}})
         return m.model_copy(update={
