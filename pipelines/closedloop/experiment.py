@@ -118,9 +118,12 @@ class ExperimentConfig(BaseModel):
         (21,600 samples at 6 Hz) and 60 of exploration, 15 epochs (40 minutes on 2 shared cores)."""
         m = cls.medium(seed)
         over = deep_merge(dict(m.train_overrides), {"optim": {"epochs": 15}})
+        # the goal clip chosen on other pairs (seed 1: 3 m reached 30/30, coral 1.32x direct;
+        # 2 m 27/30, 1.37x; 4 m evaluated only on the reported pairs) than those reported
         return m.model_copy(update={
             "expert_logs": 12, "expert_minutes": 5.0, "explore_logs": 12,
             "explore_minutes": 5.0, "plain_logs": 2, "train_overrides": over,
+            "gc_goal_clip_m": 3.0,
         })  # fmt: skip
 
     @classmethod
