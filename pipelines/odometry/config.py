@@ -62,17 +62,19 @@ class ScaleConfig(_Frozen):
     horizon: int = Field(10, ge=1)
     #: 'mean' (the paper's), 'median' or 'shorth' (robust, scale.smooth_scales)
     statistic: Literal["mean", "median", "shorth"] = "mean"
-    #: log-distance (about a fraction) from the shorth within which an estimate supports it
+    #: log-distance (about a fraction) from a robust location (the shorth, or the rejection's
+    #: lowest cluster) within which an estimate supports it
     inlier_tol: float = Field(0.04, gt=0)
     #: fewer supporting estimates in the window: no scale for that keyframe (NaN, speed prior)
     min_support: int = Field(1, ge=1)
-    #: before smoothing, drop the estimates further than ``reject_tol`` (log) from the shorth
-    #: of the ``reject_window`` nearest carried estimates (scale.consistent_estimates; 0: keep
-    #: all): the sonar ranging on terrain that carries no VO point spoils 10-20 keyframes in a
-    #: row, too many for a window of 10. Within 5 % of the true scale on 98.5 / 96.5 / 99.1 /
-    #: 96.5 % of tracked keyframes (10-minute surge seeds 8, 6, 1, 2; 5-minute seeds 5, 3, 4:
-    #: 97.6 / 98.9 / 97.7 %), against 97.3 / 92.2 / 94.9 / 86.6 % (91.8 / 96.3 / 92.8 %) with
-    #: the shorth of 10 and no rejection; ATE 0.38 / 0.43 / 0.64 / 0.44 % of the distance
+    #: before smoothing, drop the estimates further than ``reject_tol`` (log) from the lowest
+    #: cluster holding a third of the ``reject_window`` nearest carried estimates
+    #: (scale.consistent_estimates; 0: keep all): the sonar ranging on terrain that carries no
+    #: VO point spoils 10-20 keyframes in a row, too many for a window of 10, and always too
+    #: high. Within 5 % of the true scale on 99.2 / 97.2 / 99.7 / 97.2 % of tracked keyframes
+    #: (10-minute surge seeds 8, 6, 1, 2; 5-minute seeds 5, 3, 4: 98.8 / 99.4 / 97.8 %),
+    #: against 97.3 / 92.2 / 94.9 / 86.6 % (91.8 / 96.3 / 92.8 %) with the shorth of 10 and no
+    #: rejection (and the older gyro integration); ATE 0.38 / 0.42 / 0.63 / 0.48 % of distance
     reject_window: int = Field(30, ge=0)
     reject_tol: float = Field(0.05, gt=0)
     reject_min_support: int = Field(3, ge=1)
