@@ -43,11 +43,16 @@ def classes_from_probs(
     rng: np.random.Generator | None = None,
     *,
     mean: bool = False,
+    climb_tail: float | None = None,
 ) -> tuple[int, int]:
     """Turn two distributions over ``-3..3`` into classes: argmax, a sample when ``rng`` is
     given (seeded by the caller, so runs stay deterministic), or with ``mean`` the expected
     class rounded (a command proportional to the distribution's mean: a pitch-up that is
-    likely but never the single most likely class still moves the robot)."""
+    likely but never the single most likely class still moves the robot).
+
+    ``climb_tail``: the pitch class is at least the highest climb ``c > 0`` whose upper tail
+    ``P(pitch >= c)`` reaches it (a climb 40 % likely at +3 is taken, not averaged to +1: a
+    climb too timid meets the terrain, one too keen only loses a little altitude)."""
     out: list[int] = []
     for name, p in (("yaw_probs", yaw_probs), ("pitch_probs", pitch_probs)):
         q = np.asarray(p, dtype=np.float64).reshape(-1)
@@ -58,8 +63,12 @@ def classes_from_probs(
             raise ValueError(f"{name} sums to {s}, expected a positive total")
         q = q / s
         if mean:
-            out.append(int(np.clip(np.rint(float(q @ ACTION_CLASSES)), -3, 3)))
-            continue
-        idx = int(np.argmax(q)) if rng is None else int(rng.choice(N_CLASSES, p=q))
-        out.append(idx - 3)
+            c = int(np.clip(np.rint(float(q @ ACTION_CLASSES)), -3, 3))
+        else:
+            c = (int(np.argmax(q)) if rng is None else int(rng.choice(N_CLASSES, p=q))) - 3
+        if climb_tail is not None and name == "pitch_probs":
+            tail = np.cumsum(q[::-1])[::-1]  # tail[i] = P(class >= i - 3)
+            up = [i - 3 for i in range(4, N_CLASSES) if tail[i] >= climb_tail]
+            c = max(c, up[-1]) if up else c
+        out.append(c)
     return out[0], out[1]

@@ -101,6 +101,9 @@ class EpisodeConfig(BaseModel):
         "mean",
         description="class from the distributions: the rounded mean, argmax, or a seeded sample",
     )
+    #: the pitch is at least the highest climb whose upper-tail probability reaches this
+    #: (pipelines.policy.classes_from_probs; None: the action rule alone)
+    climb_tail: float | None = Field(None, gt=0.0, le=1.0)
     edge_margin_m: float = Field(1.0, ge=0.0, description="closer to the map edge ends it")
     start_altitude_m: float = Field(1.5, gt=0.0, description="start this high above terrain")
     coral_stride: int = Field(8, ge=1, description="pixel stride of the coral-visible rays")
@@ -123,9 +126,14 @@ class MissionConfig(BaseModel):
     random_leg_m: tuple[float, float] = (5.0, 10.0)
     #: keep starts and waypoints this far from the map's edges
     margin_m: float = Field(12.0, ge=0.0)
+    #: spliced missions: leave out of the logged trajectories the stretch from this many
+    #: seconds before each logged collision to this many after (simulated logs record them)
+    collision_cut_s: tuple[float, float] = (0.0, 0.0)
 
     @model_validator(mode="after")
     def _ranges(self) -> MissionConfig:
+        if min(self.collision_cut_s) < 0:
+            raise ValueError(f"collision_cut_s={self.collision_cut_s} must not be negative")
         for name in ("goal_range_m", "random_leg_m"):
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:

@@ -1,7 +1,8 @@
 """Run one episode of a policy in an environment and keep every step (pure of the lake).
 
 The policy sees the front image and the active waypoint in the body frame; classes are the
-argmax of its distributions, or a sample from a generator seeded by the episode's seed.
+rounded expected class of its distributions, their argmax, or a sample from a generator seeded
+by the episode's seed (``pipelines.policy.classes_from_probs``).
 """
 
 from __future__ import annotations
@@ -69,7 +70,8 @@ def run_episode(
     action: str = "mean",
     max_steps: int | None = None,
 ) -> EpisodeResult:
-    """Drive ``policy`` through ``mission`` in ``env`` until the episode ends."""
+    """Drive ``policy`` through ``mission`` in ``env`` until the episode ends (classes by
+    ``action``, the pitch's climbs by the env's ``EpisodeConfig.climb_tail``)."""
     reset = getattr(policy, "reset", None)
     if callable(reset):
         try:
@@ -77,6 +79,7 @@ def run_episode(
         except TypeError:
             reset()
     rng = np.random.default_rng(seed) if action == "sample" else None
+    climb_tail = env.config.climb_tail
     obs, info = env.reset(seed=seed, options={"mission": mission})
     keys = ("t_s", "x", "y", "z", "yaw", "coral", "dist", "wp", "yaw_class", "pitch_class")
     trace: dict[str, list[float]] = {k: [] for k in keys}
@@ -97,7 +100,9 @@ def run_episode(
     while reason is None:
         try:
             yaw_p, pitch_p = policy.predict(obs["image"], obs["goal"].astype(np.float64))
-            yc, pc = classes_from_probs(yaw_p, pitch_p, rng, mean=action == "mean")
+            yc, pc = classes_from_probs(
+                yaw_p, pitch_p, rng, mean=action == "mean", climb_tail=climb_tail
+            )
         except ValueError as e:
             raise PolicyError(f"{type(policy).__name__}: {e}") from e
         obs, _, term, trunc, info = env.step(np.array([yc + 3, pc + 3]))

@@ -129,7 +129,7 @@ def build_missions(
     frame = "samples"
     if config.env == "reef" or config.replay.pose_source == "ground_truth":
         frame = "ground_truth" if lake.keys("ground_truth") else "samples"
-    trajs = read_trajectories(lake_root, frame=frame)
+    trajs = read_trajectories(lake_root, frame=frame, collision_cut_s=mc.collision_cut_s)
     if config.missions == "goal":
         lo, hi = mc.goal_range_m
         mc = MissionConfig.model_validate(

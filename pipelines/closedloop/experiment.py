@@ -44,7 +44,8 @@ __all__ = ["SCALES", "ExperimentConfig", "ExperimentSummary", "run_experiment"]
 #: fields that only change the evaluation: a cached phase (data, training) survives them
 _EVAL_FIELDS = frozenset(
     {"trials", "mission_trials", "n_waypoints", "goal_range_m", "spacing_m",
-     "agreement_trials", "episode", "gc_goal_clip_m", "gc_tau", "gc_train_overrides"}
+     "agreement_trials", "episode", "gc_goal_clip_m", "gc_tau", "gc_train_overrides",
+     "collision_cut_s"}
 )  # fmt: skip
 
 
@@ -80,6 +81,9 @@ class ExperimentConfig(BaseModel):
     episode: EpisodeConfig = EpisodeConfig()
     #: also evaluate gc shown goals clipped to this range (m; None: only the raw goal)
     gc_goal_clip_m: float | None = Field(None, gt=0)
+    #: spliced missions leave out the logged stretches this many seconds before and after
+    #: each logged collision (MissionConfig.collision_cut_s)
+    collision_cut_s: tuple[float, float] = (0.0, 0.0)
 
     @classmethod
     def quick(cls, seed: int = 0) -> ExperimentConfig:
@@ -357,8 +361,9 @@ def run_experiment(
     log(f"pairs: {secs['eval_pairs']:.0f} s, gc/direct coral {comparison['coral_ratio']}")
     # spliced waypoint missions along the exploration trajectories (sim world frame)
     t0 = time.perf_counter()
-    mcfg = MissionConfig(n_waypoints=config.n_waypoints, spacing_m=config.spacing_m, margin_m=3.0)
-    trajs = read_trajectories(lake, frame="ground_truth")
+    mcfg = MissionConfig(n_waypoints=config.n_waypoints, spacing_m=config.spacing_m, margin_m=3.0,
+                         collision_cut_s=config.collision_cut_s)  # fmt: skip
+    trajs = read_trajectories(lake, frame="ground_truth", collision_cut_s=mcfg.collision_cut_s)
     env_reef = make_env(lake, base)
     missions = splice_missions(
         trajs, config.mission_trials, mcfg, config.seed, env_reef.backend.bounds

@@ -17,6 +17,7 @@ from storage import Lake
 
 __all__ = [
     "ReplayData",
+    "collision_times_ns",
     "log_collisions",
     "read_diversity_inputs",
     "log_metadata",
@@ -58,13 +59,30 @@ def _gt_at(lake: Lake, log_id: str, t_ns: np.ndarray) -> dict[str, np.ndarray] |
     return {c: g[c].to_numpy()[i] for c in ("x", "y", "z", "qw", "qx", "qy", "qz")}
 
 
+def collision_times_ns(lake: Lake, log_id: str) -> np.ndarray:
+    """Times (ns) of a simulated log's logged collisions (its ``nav2goal.run`` metadata);
+    empty for other logs."""
+    rec = log_metadata(lake, log_id).get("nav2goal.run", {})
+    rows = json.loads(rec.get("collisions_json", "[]"))
+    return np.array([int(r[0]) for r in rows], dtype=np.int64)
+
+
 def read_trajectories(
-    lake_root: str | Path, log_ids: list[str] | None = None, *, frame: str = "samples"
+    lake_root: str | Path,
+    log_ids: list[str] | None = None,
+    *,
+    frame: str = "samples",
+    collision_cut_s: tuple[float, float] = (0.0, 0.0),
 ) -> list[Trajectory]:
     """One trajectory per (log, segment) of the ``samples`` table: positions and headings in
     the log's smoothed frame (``frame="samples"``), or the ground truth at the same times, in
-    the simulator's world frame (``frame="ground_truth"``, simulated logs)."""
+    the simulator's world frame (``frame="ground_truth"``, simulated logs).
+
+    ``collision_cut_s = (before, after)``: the samples from ``before`` seconds ahead of each
+    logged collision to ``after`` seconds past it are left out and the segment is split there
+    (a stretch that ended in the terrain was flown, but not safely)."""
     lake = Lake(lake_root)
+    before_ns, after_ns = (int(round(v * 1e9)) for v in collision_cut_s)
     logs = log_ids if log_ids is not None else lake.keys("samples")
     out: list[Trajectory] = []
     for log_id in logs:
@@ -87,9 +105,16 @@ def read_trajectories(
             xy = np.column_stack([s["x"].to_numpy(), s["y"].to_numpy()])
             yaw = s["yaw"].to_numpy()
         seg = s["segment_id"].to_numpy()
+        cut = np.zeros(len(t), bool)
+        if before_ns or after_ns:
+            for tc in collision_times_ns(lake, log_id):
+                cut |= (t >= tc - before_ns) & (t <= tc + after_ns)
         for sid in np.unique(seg):
-            m = seg == sid
-            out.append(Trajectory(xy[m], yaw[m], f"{log_id}/{int(sid)}"))
+            idx = np.flatnonzero((seg == sid) & ~cut)
+            pieces = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+            for j, p in enumerate(q for q in pieces if len(q)):
+                name = f"{log_id}/{int(sid)}" if j == 0 else f"{log_id}/{int(sid)}.{j}"
+                out.append(Trajectory(xy[p], yaw[p], name))
     return out
 
 
@@ -234,11 +259,7 @@ def read_diversity_inputs(lake_root: str | Path, horizon: int = 30) -> dict[str,
 def log_collisions(lake_root: str | Path) -> dict[str, int]:
     """Collisions per simulated log (from its ``nav2goal.run`` metadata), by log id."""
     lake = Lake(lake_root)
-    out: dict[str, int] = {}
-    for log_id in lake.keys("logs"):
-        rec = log_metadata(lake, log_id).get("nav2goal.run", {})
-        out[log_id] = len(json.loads(rec.get("collisions_json", "[]")))
-    return out
+    return {log_id: len(collision_times_ns(lake, log_id)) for log_id in lake.keys("logs")}
 
 
 def write_closed_loop(lake_root: str | Path, eval_id: str, rows: list[dict[str, Any]]) -> int:

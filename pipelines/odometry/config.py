@@ -78,6 +78,14 @@ class ScaleConfig(_Frozen):
     reject_window: int = Field(30, ge=0)
     reject_tol: float = Field(0.05, gt=0)
     reject_min_support: int = Field(3, ge=1)
+    #: then keep only the estimates within ``reject_tol`` of the level the last ``level_ref``
+    #: kept estimates held, followed forwards and backwards along each linked run
+    #: (scale.level_consistent; 0: off); a longer break than ``level_persist`` is a new level
+    level_ref: int = Field(20, ge=0)
+    level_persist: int = Field(40, ge=1)
+    #: the unit ratios' errors, as a multiple of their standard error, that widen the level's
+    #: tolerance across each link (0: a fixed tolerance)
+    level_sigma_gain: float = Field(6.0, ge=0)
 
 
 class GraphConfig(_Frozen):

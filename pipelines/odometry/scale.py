@@ -18,7 +18,10 @@ Where the nearest terrain carries no VO point (a textureless rock) the estimate 
 never too low, for as long as the rock is in the cone (10-20 keyframes, longer than the paper's
 window of 10): such estimates are invalid readings like an out-of-range one. They are found
 against a wider one-sided reference (:func:`consistent_estimates`: the lowest cluster holding
-a third of 30 carried estimates) and dropped before the paper's mean over H = 10.
+a third of 30 carried estimates) and dropped before the paper's mean over H = 10. Where the
+rock also ends the tracks, the spoiled estimates outnumber the clean ones in any window around
+them; :func:`level_consistent` then drops what breaks the level the linked run held before
+(and after) them.
 """
 
 from __future__ import annotations
@@ -33,7 +36,9 @@ __all__ = [
     "cone_points",
     "cone_points_both_pairs",
     "consistent_estimates",
+    "level_consistent",
     "keyframe_scales",
+    "pair_ratio_stats",
     "pair_ratios",
     "scale_estimate",
     "smooth_scales",
@@ -121,8 +126,22 @@ def pair_ratios(
     k+1. A track in both is one scene point, so its distance ratio is the ratio of the units:
     the median of the log ratios over the shared tracks (at least ``min_shared``).
     """
+    return pair_ratio_stats(points, point_ids, tracked, r_cam, t_cam, min_shared)[0]
+
+
+def pair_ratio_stats(
+    points: list[F64],
+    point_ids: list[NDArray[np.int64]],
+    tracked: NDArray[np.bool_],
+    r_cam: F64,
+    t_cam: F64,
+    min_shared: int = 10,
+) -> tuple[F64, F64]:
+    """:func:`pair_ratios` and the standard error of each log ratio (the shared tracks' MAD
+    scaled to a sigma, over the square root of their number; NaN where no ratio)."""
     n = len(points)
     out = np.full(n, np.nan)
+    sig = np.full(n, np.nan)
     for k in range(1, n - 1):
         if not (tracked[k] and tracked[k + 1]):
             continue
@@ -138,8 +157,11 @@ def pair_ratios(
         ok = (da > 0) & (db > 0) & (b[:, 2] > 0)
         if ok.sum() < min_shared:
             continue
-        out[k + 1] = float(np.exp(np.median(np.log(db[ok] / da[ok]))))
-    return out
+        lr = np.log(db[ok] / da[ok])
+        med = float(np.median(lr))
+        out[k + 1] = float(np.exp(med))
+        sig[k + 1] = 1.4826 * float(np.median(np.abs(lr - med))) / np.sqrt(len(lr))
+    return out, sig
 
 
 def _shorth_location(c: F64, tol: float) -> tuple[float, int]:
@@ -203,11 +225,7 @@ def smooth_scales(
     log_rho = np.where(ok_rho, np.log(np.where(ok_rho, rho, 1.0)), np.nan)
     ok_s = np.isfinite(s_hat) & (s_hat > 0)
     log_s = np.where(ok_s, np.log(np.where(ok_s, s_hat, 1.0)), np.nan)
-    start = 0
-    while start < n:  # runs of keyframes linked by finite ratios
-        end = start + 1
-        while end < n and np.isfinite(log_rho[end]):
-            end += 1
+    for start, end in _linked_runs(log_rho):  # runs of keyframes linked by finite ratios
         cum = np.r_[0.0, np.cumsum(log_rho[start + 1 : end])]  # log unit of k vs the run start
         ls = log_s[start:end]
         have = np.flatnonzero(np.isfinite(ls))
@@ -224,7 +242,6 @@ def smooth_scales(
                 v, support = _shorth_location(c, inlier_tol)
             if support >= min_support:
                 out[start + i] = float(np.exp(v + cum[i]))
-        start = end
     return out
 
 
@@ -250,6 +267,102 @@ def consistent_estimates(
     return out
 
 
+def _linked_runs(log_rho: F64) -> list[tuple[int, int]]:
+    """[start, end) of the runs of keyframes linked by finite unit ratios."""
+    out, start, n = [], 0, len(log_rho)
+    while start < n:
+        end = start + 1
+        while end < n and np.isfinite(log_rho[end]):
+            end += 1
+        out.append((start, end))
+        start = end
+    return out
+
+
+def _follow_level(
+    c: F64,
+    seed: NDArray[np.bool_],
+    tol: float,
+    ref_n: int,
+    persist: int,
+    link_var: F64 | None = None,
+) -> NDArray[np.bool_]:
+    """One pass along carried log estimates ``c`` (NaN: none): an estimate is kept when within
+    ``tol`` of the median of the last ``ref_n`` kept ones; the first three kept are the first
+    three ``seed`` estimates. More than ``persist`` rejected in a row is a new level: kept.
+    ``link_var[j]``: variance the carrying adds between estimates j-1 and j; ``tol`` grows by
+    twice the sigma carried from the middle of the reference to the estimate."""
+    keep = np.zeros(len(c), bool)
+    hist: list[float] = []
+    where: list[int] = []
+    streak: list[int] = []
+    cum_var = np.cumsum(np.nan_to_num(link_var)) if link_var is not None else None
+    for j in np.flatnonzero(np.isfinite(c)):
+        if len(hist) < 3:
+            if seed[j]:
+                keep[j] = True
+                hist.append(float(c[j]))
+                where.append(int(j))
+            continue
+        slack = 0.0
+        if cum_var is not None:
+            mid = where[len(where) - 1 - min(ref_n, len(where)) // 2]
+            slack = 2.0 * float(np.sqrt(max(cum_var[j] - cum_var[mid], 0.0)))
+        if abs(c[j] - float(np.median(hist[-ref_n:]))) <= tol + slack:
+            keep[j] = True
+            hist.append(float(c[j]))
+            where.append(int(j))
+            streak = []
+            continue
+        streak.append(int(j))
+        if len(streak) > persist:
+            keep[streak] = True
+            hist.extend(float(v) for v in c[streak])
+            where.extend(streak)
+            streak = []
+    return keep
+
+
+def level_consistent(
+    s_hat: F64,
+    rho: F64,
+    seed: NDArray[np.bool_],
+    tol: float = 0.05,
+    ref_n: int = 20,
+    persist: int = 40,
+    rho_sigma: F64 | None = None,
+    sigma_gain: float = 6.0,
+) -> NDArray[np.bool_]:
+    """Estimates that continue the level of the estimates before them and after them.
+
+    Along each linked run the carried log estimates are followed forwards and backwards: an
+    estimate is kept when within ``tol`` of the median of the last ``ref_n`` kept ones (started
+    from the first three ``seed`` estimates, e.g. :func:`consistent_estimates`). A run of
+    spoiled estimates at the end of a linked run (the textureless rock that spoils the sonar
+    also ends the tracks) outnumbers the clean ones in any window around it, but it breaks the
+    level that the run held before it. Kept: ``seed`` and both passes. False where NaN.
+    ``rho_sigma`` (:func:`pair_ratio_stats`) times ``sigma_gain``: each link's uncertainty
+    widens the tolerance of estimates carried across it (low over the terrain, a run of
+    ratios is off by 2-6 % each, not all in one direction, and carries clean estimates
+    outside a fixed tolerance). The ratios' errors are biased, a median 3 times their
+    spread's standard error; a gain of 4-8 gave the same result on surge seeds 2, 6 and 8.
+    """
+    ok = np.isfinite(s_hat) & (s_hat > 0)
+    ok_rho = np.isfinite(rho) & (rho > 0)
+    log_rho = np.where(ok_rho, np.log(np.where(ok_rho, rho, 1.0)), np.nan)
+    ls = np.where(ok, np.log(np.where(ok, s_hat, 1.0)), np.nan)
+    out = np.asarray(seed, bool) & ok
+    var = None if rho_sigma is None else (sigma_gain * np.asarray(rho_sigma, float)) ** 2
+    for a, b in _linked_runs(log_rho):
+        c = ls[a:b] - np.r_[0.0, np.cumsum(log_rho[a + 1 : b])]
+        v = None if var is None else np.r_[0.0, var[a + 1 : b]]
+        fwd = _follow_level(c, out[a:b], tol, ref_n, persist, v)
+        vb = None if v is None else np.r_[0.0, v[1:][::-1]]
+        bwd = _follow_level(c[::-1], out[a:b][::-1], tol, ref_n, persist, vb)[::-1]
+        out[a:b] &= fwd & bwd
+    return out
+
+
 def cone_points_both_pairs(kf: VOKeyframes, k: int, rho: F64) -> F64:
     """Points in camera k in units of pair k: pair k's own and, where ``rho[k+1]`` links it,
     pair k+1's moved into camera k and divided by ``rho[k+1]``. Pair k's points miss the
@@ -271,8 +384,8 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
     ``cfg.reject_window`` reference left out (:func:`consistent_estimates`; 0: none left out);
     raw again if ``cfg.horizon`` <= 1. Both NaN where untracked or without an estimate.
     """
-    rho = pair_ratios(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
-                      cfg.min_shared_tracks)  # fmt: skip
+    rho, rho_sig = pair_ratio_stats(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
+                                    cfg.min_shared_tracks)  # fmt: skip
     pts = (
         [
             cone_points_both_pairs(kf, k, rho) if kf.tracked[k] else kf.points[k]
@@ -288,6 +401,11 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
     if cfg.reject_window > 1:
         keep = consistent_estimates(raw, rho, cfg.reject_window, cfg.reject_tol, cfg.inlier_tol,
                                     cfg.reject_min_support)  # fmt: skip
+        if cfg.level_ref > 0:
+            keep = level_consistent(raw, rho, keep, cfg.reject_tol, cfg.level_ref,
+                                    cfg.level_persist,
+                                    rho_sig if cfg.level_sigma_gain > 0 else None,
+                                    cfg.level_sigma_gain)  # fmt: skip
         use = np.where(keep, raw, np.nan)
     sm = smooth_scales(use, rho, cfg.horizon, cfg.statistic, cfg.inlier_tol, cfg.min_support)
     sm[~kf.tracked] = np.nan

@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from pipelines.odometry.evaluation import scale_accuracy, true_scales
-from pipelines.odometry.scale import consistent_estimates, pair_ratios, smooth_scales
+from pipelines.odometry.scale import (
+    consistent_estimates,
+    level_consistent,
+    pair_ratios,
+    smooth_scales,
+)
 
 
 def _pairs(baselines: list[float], seed: int = 0) -> tuple[list, list, np.ndarray, np.ndarray]:
@@ -127,3 +132,38 @@ def test_a_run_longer_than_the_window_is_rejected_before_the_paper_mean() -> Non
     short = np.full(6, 5.0)
     assert consistent_estimates(short, np.r_[np.nan, np.ones(5)], window=30, min_support=10).all()
     assert not consistent_estimates(np.r_[np.nan, short], np.r_[np.nan, np.nan, np.ones(5)])[0]
+
+
+def test_a_spoiled_run_ending_the_linked_run_breaks_its_level() -> None:
+    s_true, rho, s_hat = _series(120, seed=4)
+    spoiled = s_hat.copy()
+    spoiled[95:] *= 1.25  # the last 25 of the run: most of any window of 30 around them
+    window = consistent_estimates(spoiled, rho, window=30, tol=0.05)
+    assert window[100:].mean() > 0.5  # the window's lowest third is spoiled too
+    keep = level_consistent(spoiled, rho, window, tol=0.05, ref_n=20, persist=40)
+    assert not keep[95:].any()
+    assert keep[:95].mean() > 0.9
+    cleaned = smooth_scales(np.where(keep, spoiled, np.nan), rho, 10, "mean")
+    assert np.max(np.abs(cleaned / s_true - 1)) < 0.05
+    # spoiled at the run's start: the backward pass finds it
+    first = s_hat.copy()
+    first[:25] *= 1.25
+    keep = level_consistent(first, rho, consistent_estimates(first, rho), ref_n=20)
+    assert not keep[:25].any() and keep[25:].mean() > 0.9
+    # a level that holds for longer than `persist` is a new level, not a spoiled run
+    step = s_hat.copy()
+    step[60:] *= 1.2
+    keep = level_consistent(step, rho, np.isfinite(step), ref_n=20, persist=10)
+    assert keep[75:].mean() > 0.9
+
+    # carried across uncertain links (ratios off by 3 % each), clean estimates drift away
+    # from the level; the links' standard errors widen the tolerance and they stay
+    drift_rho = rho.copy()
+    drift_rho[60:80] *= 0.97
+    fixed = level_consistent(s_hat, drift_rho, np.isfinite(s_hat), ref_n=20, persist=100)
+    sig = np.full(len(rho), 0.001)
+    sig[60:80] = 0.01
+    widened = level_consistent(
+        s_hat, drift_rho, np.isfinite(s_hat), ref_n=20, persist=100, rho_sigma=sig
+    )
+    assert fixed[60:100].mean() < 0.8 and widened.mean() > 0.95

@@ -114,6 +114,12 @@ def test_classes_from_probs() -> None:
     assert classes_from_probs(p, climb, mean=True) == (1, 1)
     assert classes_from_probs(p, climb) == (2, 0)
     assert classes_from_probs(one_hot(-3), one_hot(3), mean=True) == (-3, 3)
+    # the climb tail: P(pitch >= 2) = 0.35 reaches 0.3, P(>= 3) = 0.15 does not -> +2; yaw as is
+    assert classes_from_probs(p, climb, mean=True, climb_tail=0.3) == (1, 2)
+    assert classes_from_probs(p, climb, climb_tail=0.1) == (2, 3)
+    assert classes_from_probs(p, climb, mean=True, climb_tail=0.9) == (1, 1)  # no tail that big
+    level = np.array([0.0, 0.1, 0.2, 0.4, 0.2, 0.1, 0.0])
+    assert classes_from_probs(p, level, mean=True, climb_tail=0.35) == (1, 0)
 
 
 def test_swim_with_policy_and_goals_logs_policy_source(calm_world: World) -> None:
