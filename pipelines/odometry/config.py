@@ -80,7 +80,9 @@ class ScaleConfig(_Frozen):
     reject_min_support: int = Field(3, ge=1)
     #: then keep only the estimates within ``reject_tol`` of the level the last ``level_ref``
     #: kept estimates held, followed forwards and backwards along each linked run
-    #: (scale.level_consistent; 0: off); a longer break than ``level_persist`` is a new level
+    #: (scale.level_consistent; 0: off); a longer break than ``level_persist`` is a new level.
+    #: Seed 2: 98.9 % within 5 % (97.2 % without); seeds 1, 6, 8 and the held-out 9, 10
+    #: unchanged (99.7 / 97.2 / 99.2 / 97.0 / 97.0 %)
     level_ref: int = Field(20, ge=0)
     level_persist: int = Field(40, ge=1)
     #: the unit ratios' errors, as a multiple of their standard error, that widen the level's
