@@ -345,7 +345,8 @@ def level_consistent(
     widens the tolerance of estimates carried across it (low over the terrain, a run of
     ratios is off by 2-6 % each, not all in one direction, and carries clean estimates
     outside a fixed tolerance). The ratios' errors are biased, a median 3 times their
-    spread's standard error; a gain of 4-8 gave the same result on surge seeds 2, 6 and 8.
+    spread's standard error. On 10-minute surge logs, gains 4-8 gave 98.9 % within 5 % on
+    seed 2 and 99.1-99.4 % on seed 8 (seed 6 unchanged); 10 and more lost seed 2's gain.
     """
     ok = np.isfinite(s_hat) & (s_hat > 0)
     ok_rho = np.isfinite(rho) & (rho > 0)
@@ -381,8 +382,9 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
     Returns (raw, smoothed): raw = one estimate per keyframe (:func:`scale_estimate` over the
     points of both pairs that see keyframe k, if ``cfg.both_pairs``), smoothed =
     :func:`smooth_scales` over ``cfg.horizon`` estimates, those that disagree with a
-    ``cfg.reject_window`` reference left out (:func:`consistent_estimates`; 0: none left out);
-    raw again if ``cfg.horizon`` <= 1. Both NaN where untracked or without an estimate.
+    ``cfg.reject_window`` reference left out (:func:`consistent_estimates`; 0: none left out)
+    and then those that break their linked run's level (:func:`level_consistent`, if
+    ``cfg.level_ref``); raw again if ``cfg.horizon`` <= 1. Both NaN where untracked or without an estimate.
     """
     rho, rho_sig = pair_ratio_stats(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
                                     cfg.min_shared_tracks)  # fmt: skip
