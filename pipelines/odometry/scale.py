@@ -164,6 +164,13 @@ def pair_ratio_stats(
     return out, sig
 
 
+def _safe_log(x: F64) -> F64:
+    """Natural log where ``x`` is finite and positive, NaN elsewhere."""
+    ok = np.isfinite(x) & (x > 0)
+    out: F64 = np.where(ok, np.log(np.where(ok, x, 1.0)), np.nan)
+    return out
+
+
 def _shorth_location(c: F64, tol: float) -> tuple[float, int]:
     """Location of sorted-or-not log estimates ``c``: the shortest interval holding half of
     them (the shorth), then the mean of those within ``tol`` of its midpoint-mean. Returns
@@ -221,10 +228,7 @@ def smooth_scales(
     """
     n = len(s_hat)
     out = np.full(n, np.nan)
-    ok_rho = np.isfinite(rho) & (rho > 0)
-    log_rho = np.where(ok_rho, np.log(np.where(ok_rho, rho, 1.0)), np.nan)
-    ok_s = np.isfinite(s_hat) & (s_hat > 0)
-    log_s = np.where(ok_s, np.log(np.where(ok_s, s_hat, 1.0)), np.nan)
+    log_rho, log_s = _safe_log(rho), _safe_log(s_hat)
     for start, end in _linked_runs(log_rho):  # runs of keyframes linked by finite ratios
         cum = np.r_[0.0, np.cumsum(log_rho[start + 1 : end])]  # log unit of k vs the run start
         ls = log_s[start:end]
@@ -293,31 +297,27 @@ def _follow_level(
     ``link_var[j]``: variance the carrying adds between estimates j-1 and j; ``tol`` grows by
     twice the sigma carried from the middle of the reference to the estimate."""
     keep = np.zeros(len(c), bool)
-    hist: list[float] = []
-    where: list[int] = []
+    where: list[int] = []  # the kept estimates, in order
     streak: list[int] = []
     cum_var = np.cumsum(np.nan_to_num(link_var)) if link_var is not None else None
     for j in np.flatnonzero(np.isfinite(c)):
-        if len(hist) < 3:
+        if len(where) < 3:
             if seed[j]:
                 keep[j] = True
-                hist.append(float(c[j]))
                 where.append(int(j))
             continue
         slack = 0.0
         if cum_var is not None:
             mid = where[len(where) - 1 - min(ref_n, len(where)) // 2]
             slack = 2.0 * float(np.sqrt(max(cum_var[j] - cum_var[mid], 0.0)))
-        if abs(c[j] - float(np.median(hist[-ref_n:]))) <= tol + slack:
+        if abs(c[j] - float(np.median(c[where[-ref_n:]]))) <= tol + slack:
             keep[j] = True
-            hist.append(float(c[j]))
             where.append(int(j))
             streak = []
             continue
         streak.append(int(j))
         if len(streak) > persist:
             keep[streak] = True
-            hist.extend(float(v) for v in c[streak])
             where.extend(streak)
             streak = []
     return keep
@@ -348,11 +348,8 @@ def level_consistent(
     spread's standard error. On 10-minute surge logs, gains 4-8 gave 98.9 % within 5 % on
     seed 2 and 99.1-99.4 % on seed 8 (seed 6 unchanged); 10 and more lost seed 2's gain.
     """
-    ok = np.isfinite(s_hat) & (s_hat > 0)
-    ok_rho = np.isfinite(rho) & (rho > 0)
-    log_rho = np.where(ok_rho, np.log(np.where(ok_rho, rho, 1.0)), np.nan)
-    ls = np.where(ok, np.log(np.where(ok, s_hat, 1.0)), np.nan)
-    out = np.asarray(seed, bool) & ok
+    log_rho, ls = _safe_log(rho), _safe_log(s_hat)
+    out = np.asarray(seed, bool) & np.isfinite(ls)
     var = None if rho_sigma is None else (sigma_gain * np.asarray(rho_sigma, float)) ** 2
     for a, b in _linked_runs(log_rho):
         c = ls[a:b] - np.r_[0.0, np.cumsum(log_rho[a + 1 : b])]
