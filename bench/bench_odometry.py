@@ -133,7 +133,9 @@ def main() -> None:
         base = base or sol.solve_s
         print(f"{name:9s} build {sol.build_s:.2f} s, solve {sol.solve_s:.2f} s "
               f"({sol.solve_s / base:.1f}x batch), marginals {sol.marginals_s:.2f} s, total "
-              f"{wall:.2f} s; batch solve target <= 60 s: {60 / base:.0f}x margin")  # fmt: skip
+              f"{wall:.2f} s over {sol.n_solves} solves (hard-iron refinement: "
+              f"{np.linalg.norm(sol.hard_iron_correction_t) * 1e9:.0f} nT); "
+              f"batch solve target <= 60 s: {60 / base:.0f}x margin")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -152,6 +152,17 @@ class GraphConfig(_Frozen):
     fixed_lag_s: float = Field(20.0, gt=0)
     #: magnetometer hard-iron offset (tesla, body); None: from log metadata, else estimated
     hard_iron_t: tuple[float, float, float] | None = None
+    #: re-solves with the hard iron refined from the solved attitudes and the gyro
+    #: (heading.refine_hard_iron; 0: off). 10-minute surge logs, seeds 1 / 2 / 6 / 8 / 9 / 10:
+    #: the calibration's 0.2-0.9 uT error falls to 0.01-0.05 uT, heading RMS 0.63 -> 0.14 deg
+    #: (seed 9); ATE 0.64 / 0.54 / 0.45 / 0.38 / 0.57 / 1.58 % -> 0.58 / 0.49 / 0.71 / 0.38 /
+    #: 0.88 / 0.65 % of the distance (6 and 9 lose a heading error that happened to offset an
+    #: outage's drift: with the simulator's true offset they are 0.70 / 0.90 %)
+    hard_iron_refine_passes: int = Field(2, ge=0)
+    #: stop refining once a pass corrects by less than this (tesla; 30 nT is about 0.08 deg)
+    hard_iron_refine_tol_t: float = Field(3e-8, ge=0)
+    #: prior sigma of the refinement (tesla per axis) about the calibration
+    hard_iron_prior_sigma_t: float = Field(2e-6, gt=0)
     earth_field_t: tuple[float, float, float] = (0.0, 2.2e-5, -4.2e-5)
     gravity_mps2: float = Field(9.80665, gt=0)
 

@@ -7,7 +7,7 @@ sigmas in the world frame (metres).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import gtsam
 import numpy as np
@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from pipelines.odometry.config import GraphConfig, Solver
 from pipelines.odometry.graph import GraphInputs, build_factors
+from pipelines.odometry.heading import has_magnetometer, refine_hard_iron
 
 __all__ = ["GraphSolution", "solve", "solve_batch", "solve_isam2", "solve_fixed_lag"]
 
@@ -39,6 +40,10 @@ class GraphSolution:
     solve_s: float
     marginals_s: float
     n_factors: int
+    #: hard-iron correction (tesla, body) the solve refined and subtracted from the field
+    hard_iron_correction_t: F64 = field(default_factory=lambda: np.zeros(3))
+    #: solves run (1 + hard-iron refinement passes)
+    n_solves: int = 1
 
 
 def _merge(groups: list[gtsam.NonlinearFactorGraph]) -> gtsam.NonlinearFactorGraph:
@@ -216,12 +221,39 @@ def solve_fixed_lag(inp: GraphInputs, cfg: GraphConfig, *, use_vo: bool = True) 
     return _incremental(inp, cfg, use_vo=use_vo, lag_s=cfg.fixed_lag_s)
 
 
-def solve(
-    inp: GraphInputs, cfg: GraphConfig, solver: Solver, *, use_vo: bool = True
+def _solve_once(
+    inp: GraphInputs, cfg: GraphConfig, solver: Solver, *, use_vo: bool, marginals: bool
 ) -> GraphSolution:
-    """Dispatch on the solver name."""
     if solver == "batch":
-        return solve_batch(inp, cfg, use_vo=use_vo)
+        return solve_batch(inp, cfg, use_vo=use_vo, marginals=marginals)
     if solver == "isam2":
         return solve_isam2(inp, cfg, use_vo=use_vo)
     return solve_fixed_lag(inp, cfg, use_vo=use_vo)
+
+
+def solve(
+    inp: GraphInputs, cfg: GraphConfig, solver: Solver, *, use_vo: bool = True
+) -> GraphSolution:
+    """Solve with the named solver, then re-solve up to ``cfg.hard_iron_refine_passes`` times
+    with the magnetometer's hard iron refined from the solved attitudes and gyro bias
+    (:func:`heading.refine_hard_iron`), stopping once a pass corrects by less than
+    ``cfg.hard_iron_refine_tol_t``; the timings add up over the solves."""
+    passes = cfg.hard_iron_refine_passes if has_magnetometer(inp.mag) else 0
+    sol = _solve_once(inp, cfg, solver, use_vo=use_vo, marginals=passes == 0)
+    total = np.zeros(3)
+    timing = np.array([sol.build_s, sol.solve_s, sol.marginals_s])
+    n = 1
+    for i in range(passes):
+        fit = refine_hard_iron(sol.t, sol.r, sol.bias[:, 3:6], inp.mag, inp.b_world, cfg)
+        last = i == passes - 1 or float(np.linalg.norm(fit.delta_t)) < cfg.hard_iron_refine_tol_t
+        total = total + fit.delta_t
+        inp = replace(inp, mag=inp.mag - fit.delta_t)
+        sol = _solve_once(inp, cfg, solver, use_vo=use_vo, marginals=last)
+        timing += [sol.build_s, sol.solve_s, sol.marginals_s]
+        n += 1
+        if last:
+            break
+    b_s, s_s, m_s = (float(x) for x in timing)
+    return replace(
+        sol, build_s=b_s, solve_s=s_s, marginals_s=m_s, hard_iron_correction_t=total, n_solves=n
+    )
