@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 from rich.console import Console
 
@@ -40,7 +41,8 @@ def register(app: typer.Typer) -> None:
                 f"scale from {r.scale_source}, speed-prior sigma "
                 f"{r.water_speed_sigma_mps:.2f} m/s), poses {r.n_poses_frame} frame + {r.n_poses_rate} "
                 f"rate, solver {r.solver}; VO {r.vo_s:.1f} s, build {r.build_s:.1f} s, "
-                f"solve {r.solve_s:.1f} s"
+                f"solve {r.solve_s:.1f} s over {r.n_solves} solves (hard iron refined by "
+                f"{np.linalg.norm(r.hard_iron_correction_t) * 1e9:.0f} nT)"
             )
             for w in r.warnings:
                 console.print(f"[yellow]warning:[/yellow] {w}")

@@ -67,6 +67,10 @@ class LogResult:
     warnings: tuple[str, ...] = ()
     #: the speed prior's sigma the graph used (m/s; graph.water_speed_sigma)
     water_speed_sigma_mps: float = float("nan")
+    #: the hard-iron correction the solve refined (tesla, body; heading.refine_hard_iron)
+    hard_iron_correction_t: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: graph solves run (1 + hard-iron refinement passes)
+    n_solves: int = 1
 
 
 @dataclass(frozen=True)
@@ -410,7 +414,12 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
         log_id, len(kf), float(kf.tracked.mean()), len(t_front), len(t_rate), sol.solver,
         prep.vo_s, sol.build_s, sol.solve_s, sol.marginals_s, prep.scale_source,
         tuple(warnings), g.water_speed_sigma_mps,
+        _xyz(sol.hard_iron_correction_t), sol.n_solves,
     )  # fmt: skip
+
+
+def _xyz(v: np.ndarray) -> tuple[float, float, float]:
+    return float(v[0]), float(v[1]), float(v[2])
 
 
 def _poses_frame(
