@@ -123,11 +123,15 @@ class ExperimentConfig(BaseModel):
         m = cls.medium(seed)
         over = deep_merge(dict(m.train_overrides), {"optim": {"epochs": 15}})
         # the goal clip chosen on other pairs (seed 1: 3 m reached 30/30, coral 1.32x direct;
-        # 2 m 27/30, 1.37x; 4 m evaluated only on the reported pairs) than those reported
+        # 2 m 27/30, 1.37x; 4 m evaluated only on the reported pairs) than those reported.
+        # The collision cut chosen on seed 1's six missions (2026-12-16): gc_clip 9.0 -> 9.5
+        # waypoints of 10 (without it one mission ended in a collision at waypoint 4; with it
+        # one left the world at waypoint 7), direct 10.0 with the cut; climb_tail 0.3 gave 10.0
+        # but 35 % less coral (134 vs 205 per mission, below direct's 158), so it stays off
         return m.model_copy(update={
             "expert_logs": 12, "expert_minutes": 5.0, "explore_logs": 12,
             "explore_minutes": 5.0, "plain_logs": 2, "train_overrides": over,
-            "gc_goal_clip_m": 3.0,
+            "gc_goal_clip_m": 3.0, "collision_cut_s": (6.0, 2.0),
         })  # fmt: skip
 
     @classmethod
