@@ -139,7 +139,11 @@ def _inputs(seconds: float, gap: bool, current_amp: float = 0.3) -> tuple[GraphI
 @pytest.mark.parametrize("solver", ["batch", "isam2", "fixed-lag"])
 def test_solvers_recover_trajectory_and_sigmas_grow_in_outage(solver: str) -> None:
     inp, truth = _inputs(60.0, gap=True)
-    sol = solve(inp, GraphConfig(fixed_lag_s=10.0), solver)  # type: ignore[arg-type]
+    # the field is calibrated exactly: the hard-iron refinement (test_heading.py) is left to
+    # the batch solve, so that the incremental solvers run once
+    passes = 2 if solver == "batch" else 0
+    cfg = GraphConfig(fixed_lag_s=10.0, hard_iron_refine_passes=passes)
+    sol = solve(inp, cfg, solver)  # type: ignore[arg-type]
     err = np.linalg.norm(sol.p - truth, axis=1)
     dist = np.linalg.norm(np.diff(truth, axis=0), axis=1).sum()
     assert np.sqrt(np.mean(err**2)) < 0.02 * dist
