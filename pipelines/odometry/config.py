@@ -155,7 +155,7 @@ class GraphConfig(_Frozen):
     #: re-solves with the hard iron refined from the solved attitudes and the gyro
     #: (heading.refine_hard_iron; 0: off). 10-minute surge logs, seeds 1 / 2 / 6 / 8 / 9 / 10
     #: (`nav2goal odometry`, `odometry-eval`): the calibration's 0.2-0.9 uT error falls to
-    #: 0.01-0.05 uT, heading RMS 0.63 -> 0.14 deg (seed 9); ATE 0.63 / 0.54 / 0.42 / 0.38 /
+    #: 0.01-0.05 uT, heading RMS 0.63 -> 0.15 deg (seed 9); ATE 0.63 / 0.54 / 0.42 / 0.38 /
     #: 0.56 / 1.53 % -> 0.56 / 0.49 / 0.70 / 0.37 / 0.85 / 0.63 % of the distance (6 and 9 lose
     #: a heading error that happened to offset an outage's drift: with the simulator's true
     #: offset seed 9 is 0.90 %)
