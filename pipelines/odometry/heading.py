@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import splu
 
 from pipelines.odometry.config import GraphConfig
 
@@ -68,7 +68,7 @@ def refine_hard_iron(
     """
     ok = _mag_rows(mag)
     n = len(t)
-    if not has_magnetometer(mag) or n < 2:
+    if int(ok.sum()) < MIN_MAG_ROWS or n < 2:
         raise ValueError(f"{int(ok.sum())} magnetometer rows (< {MIN_MAG_ROWS}): nothing to fit")
     b = np.asarray(b_world, dtype=float)
     sig_m = cfg.mag_sigma_rad * float(np.linalg.norm(b))
@@ -116,11 +116,11 @@ def refine_hard_iron(
         shape=(n_eq, 2 * n + 3),
     )
     y = np.concatenate(rhs)
-    normal = (a_mat.T @ a_mat).tocsc()
-    x = spsolve(normal, a_mat.T @ y)
+    lu = splu((a_mat.T @ a_mat).tocsc())
+    x = lu.solve(a_mat.T @ y)
     # delta's marginal sigma: the 3x3 block of the inverse normal matrix
     e = np.zeros((2 * n + 3, 3))
     e[i_d:, :] = np.eye(3)
-    cov = spsolve(normal, e)[i_d:, :]
+    cov = lu.solve(e)[i_d:, :]
     return HardIronFit(np.asarray(x[i_d:], dtype=float),
                        np.sqrt(np.maximum(np.diag(np.atleast_2d(cov)), 0.0)), int(len(k)))  # fmt: skip

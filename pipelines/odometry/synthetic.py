@@ -14,9 +14,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from pipelines.odometry.geometry import R_BC_DOWN
+from pipelines.odometry.geometry import R_BC_DOWN, triad
+from pipelines.odometry.graph import GraphInputs
 
-__all__ = ["Swim", "simulate_swim", "Terrain", "render_down"]
+__all__ = ["Swim", "simulate_swim", "swim_graph_inputs", "Terrain", "render_down"]
 
 F64 = NDArray[np.float64]
 G = 9.80665
@@ -102,6 +103,39 @@ def simulate_swim(
     return Swim(
         np.asarray(t, dtype=np.float64), p, v, r_wb, gyro_m, acc_m, mag, depth, hard, gb, ab
     )
+
+
+def swim_graph_inputs(
+    s: Swim,
+    step: int = 20,
+    *,
+    outage_s: tuple[float, float] | None = None,
+    mag_offset: F64 | None = None,
+) -> tuple[GraphInputs, F64]:
+    """Graph inputs at every ``step``-th IMU sample of ``s``: VO = the true relative motion
+    with a seeded 2 % scale error per pair, lost while ``outage_s[0] < t < outage_s[1]``
+    (seconds); the field calibrated with the true hard iron plus ``mag_offset`` (tesla, body,
+    a calibration error); a TRIAD initial attitude and a poor initial position (x = y = 0).
+    Returns (inputs, true positions at the keyframes)."""
+    idx = np.arange(0, len(s.t), step)
+    n = len(idx)
+    rng = np.random.default_rng(0)
+    vo_r, vo_t, ok = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros(n, bool)
+    for k in range(1, n):
+        a, b = idx[k - 1], idx[k]
+        vo_r[k] = s.r_wb[a].T @ s.r_wb[b]
+        vo_t[k] = s.r_wb[a].T @ (s.p[b] - s.p[a]) * (1 + rng.normal(0, 0.02))
+        ok[k] = outage_s is None or not (outage_s[0] < s.t[b] < outage_s[1])
+    mag = s.mag[idx] - s.hard_iron - (0.0 if mag_offset is None else mag_offset)
+    r0 = triad(s.accel[idx], mag, B_WORLD)
+    p0 = np.zeros((n, 3))
+    p0[:, 2] = -s.depth[idx]
+    v0 = r0 @ np.array([0.41, 0, 0])
+    inp = GraphInputs(
+        s.t[idx], s.t, s.gyro, s.accel, s.depth[idx], mag, s.accel[idx], ok, vo_r, vo_t, r0,
+        p0, v0,
+    )  # fmt: skip
+    return inp, s.p[idx]
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from pipelines.odometry.graph import (
 from pipelines.odometry.run import _find_hard_iron
 from pipelines.odometry.scale import keyframe_scales, scale_estimate, sonar_at
 from pipelines.odometry.solvers import solve
-from pipelines.odometry.synthetic import B_WORLD, simulate_swim
+from pipelines.odometry.synthetic import B_WORLD, simulate_swim, swim_graph_inputs
 
 
 def test_preintegration_noiseless_reproduces_truth() -> None:
@@ -114,26 +114,7 @@ def test_hard_iron_comes_from_the_calibration_never_the_true_offset() -> None:
 
 def _inputs(seconds: float, gap: bool, current_amp: float = 0.3) -> tuple[GraphInputs, np.ndarray]:
     s = simulate_swim(seconds, seed=3, current_amp=current_amp)
-    idx = np.arange(0, len(s.t), 20)
-    n = len(idx)
-    rng = np.random.default_rng(0)
-    vo_r, vo_t, ok = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros(n, bool)
-    for k in range(1, n):
-        a, b = idx[k - 1], idx[k]
-        vo_r[k] = s.r_wb[a].T @ s.r_wb[b]
-        vo_t[k] = s.r_wb[a].T @ (s.p[b] - s.p[a]) * (1 + rng.normal(0, 0.02))
-        ok[k] = not (gap and 20 < s.t[b] < 40)
-    mag = s.mag[idx] - s.hard_iron
-    r0 = triad(s.accel[idx], mag, B_WORLD)
-    p0 = np.zeros((n, 3))
-    p0[:, 2] = -s.depth[idx]
-    p0[:, :2] = s.p[0, :2] + np.linspace(0, 1, n)[:, None] * 0  # deliberately poor start
-    v0 = r0 @ np.array([0.41, 0, 0])
-    t = s.t[idx]
-    inp = GraphInputs(
-        t, s.t, s.gyro, s.accel, s.depth[idx], mag, s.accel[idx], ok, vo_r, vo_t, r0, p0, v0
-    )
-    return inp, s.p[idx]
+    return swim_graph_inputs(s, outage_s=(20.0, 40.0) if gap else None)
 
 
 @pytest.mark.parametrize("solver", ["batch", "isam2", "fixed-lag"])

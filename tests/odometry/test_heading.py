@@ -10,11 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pipelines.odometry.config import GraphConfig
-from pipelines.odometry.geometry import triad
 from pipelines.odometry.graph import GraphInputs
 from pipelines.odometry.heading import has_magnetometer, refine_hard_iron
 from pipelines.odometry.solvers import solve
-from pipelines.odometry.synthetic import B_WORLD, simulate_swim
+from pipelines.odometry.synthetic import B_WORLD, simulate_swim, swim_graph_inputs
 
 SWIM = simulate_swim(120.0, seed=5)
 IDX = np.arange(0, len(SWIM.t), 20)
@@ -54,23 +53,7 @@ def test_a_yaw_offset_and_drift_the_gyro_allows_stay_out_of_the_offset() -> None
 
 
 def _inputs(cal_error: np.ndarray) -> GraphInputs:
-    s, n = SWIM, len(IDX)
-    rng = np.random.default_rng(0)
-    vo_r, vo_t = np.zeros((n, 3, 3)), np.zeros((n, 3))
-    for k in range(1, n):
-        a, b = IDX[k - 1], IDX[k]
-        vo_r[k] = s.r_wb[a].T @ s.r_wb[b]
-        vo_t[k] = s.r_wb[a].T @ (s.p[b] - s.p[a]) * (1 + rng.normal(0, 0.02))
-    ok = np.r_[False, np.ones(n - 1, bool)]
-    mag = s.mag[IDX] - (s.hard_iron + cal_error)
-    r0 = triad(s.accel[IDX], mag, B_WORLD)
-    p0 = np.zeros((n, 3))
-    p0[:, 2] = -s.depth[IDX]
-    v0 = r0 @ np.array([0.41, 0, 0])
-    return GraphInputs(
-        s.t[IDX], s.t, s.gyro, s.accel, s.depth[IDX], mag, s.accel[IDX], ok, vo_r, vo_t, r0,
-        p0, v0,
-    )  # fmt: skip
+    return swim_graph_inputs(SWIM, mag_offset=cal_error)[0]
 
 
 def test_the_solve_refines_a_miscalibrated_hard_iron() -> None:
