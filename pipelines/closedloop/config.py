@@ -150,6 +150,9 @@ class ReplayConfig(BaseModel):
     yaw_tol_deg: float = Field(30.0, gt=0.0, le=180.0, description="heading tolerance")
     #: metres of position a radian of heading is worth in the nearest-frame search
     yaw_weight_m_per_rad: float = Field(1.0, ge=0.0)
+    #: depth tolerance (m): a logged frame further in depth is not a match (the nearest is
+    #: still chosen horizontally and by heading); None: depth is not matched
+    z_tol_m: float | None = Field(None, gt=0.0)
     #: poses of the frames: smoothed ``samples`` (any log) or ``ground_truth`` (simulated)
     pose_source: Literal["samples", "ground_truth"] = "samples"
     #: robot model of the replayed motion (same meaning as the simulator's robot config)

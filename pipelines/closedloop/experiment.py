@@ -12,6 +12,7 @@ a JSON report go to ``out_dir``.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib
 import json
@@ -36,7 +37,8 @@ from pipelines.closedloop.episode import run_episode
 from pipelines.closedloop.errors import ClosedLoopError, ConfigError, ExperimentError
 from pipelines.closedloop.evaluate import compare, make_env, make_policy, run_closed_loop
 from pipelines.closedloop.lake_io import log_collisions, read_diversity_inputs, read_trajectories
-from pipelines.closedloop.missions import splice_missions
+from pipelines.closedloop.missions import splice_missions, wrap_angle
+from pipelines.closedloop.replay import ReplayBackend
 from pipelines.configs import deep_merge
 
 __all__ = ["SCALES", "ExperimentConfig", "ExperimentSummary", "run_experiment"]
@@ -131,7 +133,7 @@ class ExperimentConfig(BaseModel):
         return m.model_copy(update={
             "expert_logs": 12, "expert_minutes": 5.0, "explore_logs": 12,
             "explore_minutes": 5.0, "plain_logs": 2, "train_overrides": over,
-            "gc_goal_clip_m": 3.0, "collision_cut_s": (6.0, 2.0),
+            "gc_goal_clip_m": 3.0, "collision_cut_s": (6.0, 2.0), "agreement_trials": 24,
         })  # fmt: skip
 
     @classmethod
@@ -216,10 +218,16 @@ def _process(st: dict[str, Any], logs: list[Path], lake: Path, cfg: ExperimentCo
 
 def _diversity(lake: Path, horizon: int, minutes_per_log: float) -> dict[str, float]:
     d = summarise_diversity(**read_diversity_inputs(lake, horizon))
-    col = log_collisions(lake)
+    # collisions are terrain contacts, as in the closed-loop episodes; contacts with the
+    # simulated world's boundary (a robot held against it counts one every 0.5 s) apart
+    col = log_collisions(lake, ("terrain",))
+    edge = log_collisions(lake, ("edge",))
+    minutes = max(len(col) * minutes_per_log, 1e-9)
     d["collisions"] = float(sum(col.values()))
     d["logs"] = float(len(col))
-    d["collisions_per_minute"] = d["collisions"] / max(len(col) * minutes_per_log, 1e-9)
+    d["collisions_per_minute"] = d["collisions"] / minutes
+    d["edge_contacts"] = float(sum(edge.values()))
+    d["edge_contacts_per_minute"] = d["edge_contacts"] / minutes
     return d
 
 
@@ -311,15 +319,14 @@ def run_experiment(
         t_sim = time.perf_counter() - t0
         _process(st, explore_logs, lake, config)
         _process(st, plain_logs, out / "lake_bc_plain", config)
-        div = {
-            "exploration": _diversity(lake, config.tau, config.explore_minutes),
-            "bc_plain": _diversity(out / "lake_bc_plain", config.tau, config.explore_minutes),
-        }
-        return {"diversity": div, "seconds": {"simulate": t_sim,
-                "process": time.perf_counter() - t0 - t_sim}}  # fmt: skip
+        return {"seconds": {"simulate": t_sim, "process": time.perf_counter() - t0 - t_sim}}
 
     p2 = _cached(out, "phase2", key, phase2, log)
-    diversity = p2["diversity"]
+    # measured on the lakes every run (seconds), so a change of measure needs no new data
+    diversity = {
+        "exploration": _diversity(lake, config.tau, config.explore_minutes),
+        "bc_plain": _diversity(out / "lake_bc_plain", config.tau, config.explore_minutes),
+    }
     secs["phase2"] = float(sum(p2["seconds"].values()))
     log(f"phase 2: {p2['seconds']}, diversity {json.dumps(diversity)}")
 
@@ -431,8 +438,10 @@ def run_experiment(
 def _agreement(
     lake: Path, gc_run: Path, base: ClosedLoopConfig, trajs: list[Any], config: ExperimentConfig
 ) -> list[dict[str, Any]]:
-    """gc from logged starts toward a logged pose ~10 s later, in Reef and in Replay (ground
-    truth poses of the exploration logs): waypoints reached, end reasons, out-of-support."""
+    """gc from logged starts (position, heading and depth of the logged frame there) toward a
+    logged pose ~10 s later, in Reef and in Replay (ground truth poses of the exploration
+    logs): waypoints reached, end reasons, out-of-support steps, and how far the frames
+    Replay showed were from the pose (mean and max, metres and degrees)."""
     if config.agreement_trials == 0:
         return []
     lo, hi = config.goal_range_m
@@ -445,12 +454,21 @@ def _agreement(
     except Exception:  # noqa: BLE001 - too little logged path: report nothing rather than fail
         return []
     replay = make_env(lake, base.model_copy(update={"env": "replay", "replay": base.replay.model_copy(update={"pose_source": "ground_truth"})}))  # fmt: skip
+    rb = replay.backend
+    assert isinstance(rb, ReplayBackend)
     out = []
     for i, m in enumerate(ms):
+        j = rb.nearest(np.asarray(m.start_xy), m.start_yaw)
+        if j is not None:  # both start where the log was, at its depth
+            m = dataclasses.replace(m, start_z=float(rb.data.z[j]))
         pol = make_policy("gc", gc_run, base)
         a = run_episode(reef, pol, m, seed=i)
         pol = make_policy("gc", gc_run, base)
         b = run_episode(replay, pol, m, seed=i)
+        k = np.asarray(rb.matches[: len(b.trace["x"])], dtype=np.int64)
+        dp = np.hypot(rb.data.xy[k, 0] - np.asarray(b.trace["x"])[: len(k)],
+                      rb.data.xy[k, 1] - np.asarray(b.trace["y"])[: len(k)])  # fmt: skip
+        dyaw = np.degrees(np.abs(wrap_angle(rb.data.yaw[k] - np.asarray(b.trace["yaw"])[: len(k)])))
         out.append({
             "mission": m.as_dict(), "reef_waypoints": a.waypoints_reached,
             "replay_waypoints": b.waypoints_reached, "reef_end": a.end_reason,
@@ -458,5 +476,7 @@ def _agreement(
             "agree": a.waypoints_reached == b.waypoints_reached,
             "in_support": b.out_of_support == 0,
             "final_gap_m": float(np.hypot(a.trace["x"][-1] - b.trace["x"][-1], a.trace["y"][-1] - b.trace["y"][-1])),
+            "match_m": [float(dp.mean()), float(dp.max())] if len(k) else [],
+            "match_deg": [float(dyaw.mean()), float(dyaw.max())] if len(k) else [],
         })  # fmt: skip
     return out

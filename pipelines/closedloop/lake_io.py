@@ -59,12 +59,16 @@ def _gt_at(lake: Lake, log_id: str, t_ns: np.ndarray) -> dict[str, np.ndarray] |
     return {c: g[c].to_numpy()[i] for c in ("x", "y", "z", "qw", "qx", "qy", "qz")}
 
 
-def collision_times_ns(lake: Lake, log_id: str) -> np.ndarray:
-    """Times (ns) of a simulated log's logged collisions (its ``nav2goal.run`` metadata);
-    empty for other logs."""
+def collision_times_ns(lake: Lake, log_id: str, kinds: tuple[str, ...] | None = None) -> np.ndarray:
+    """Times (ns) of a simulated log's logged collisions (its ``nav2goal.run`` metadata),
+    of the given ``kinds`` only ('terrain': the reef; 'edge': the simulated world's boundary;
+    None: all); empty for other logs."""
     rec = log_metadata(lake, log_id).get("nav2goal.run", {})
     rows = json.loads(rec.get("collisions_json", "[]"))
-    return np.array([int(r[0]) for r in rows], dtype=np.int64)
+    return np.array(
+        [int(r[0]) for r in rows if kinds is None or (len(r) > 1 and r[1] in kinds)],
+        dtype=np.int64,
+    )
 
 
 def read_trajectories(
@@ -256,10 +260,11 @@ def read_diversity_inputs(lake_root: str | Path, horizon: int = 30) -> dict[str,
     }
 
 
-def log_collisions(lake_root: str | Path) -> dict[str, int]:
-    """Collisions per simulated log (from its ``nav2goal.run`` metadata), by log id."""
+def log_collisions(lake_root: str | Path, kinds: tuple[str, ...] | None = None) -> dict[str, int]:
+    """Collisions (of ``kinds``, None: all) per simulated log (from its ``nav2goal.run``
+    metadata), by log id."""
     lake = Lake(lake_root)
-    return {log_id: len(collision_times_ns(lake, log_id)) for log_id in lake.keys("logs")}
+    return {log_id: len(collision_times_ns(lake, log_id, kinds)) for log_id in lake.keys("logs")}
 
 
 def write_closed_loop(lake_root: str | Path, eval_id: str, rows: list[dict[str, Any]]) -> int:

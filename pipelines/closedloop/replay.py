@@ -1,8 +1,9 @@
 """The ``Replay`` backend: an environment built from the lake alone.
 
 The observation at a simulated pose is the logged front frame nearest in position and heading
-(distance ``|dp| + yaw_weight * |dyaw|``); when no logged frame lies within ``pos_tol_m`` and
-``yaw_tol_deg`` the step is out of support (counted; it ends the episode). The robot moves by
+(distance ``|dp| + yaw_weight * |dyaw|``, ``dp`` horizontal; with ``z_tol_m`` set, only frames
+within that depth count); when no logged frame lies within ``pos_tol_m``, ``yaw_tol_deg`` (and
+``z_tol_m``) the step is out of support (counted; it ends the episode). The robot moves by
 the simulator's kinematics (``pipelines.sim.robot.step_robot``, in the simulator's substeps,
 with no water current: a log holds no current model); there is no terrain, so no collisions. Coral visible comes from
 the world of a simulated log (rebuilt from its metadata, at the matched frame's true pose);
@@ -110,10 +111,13 @@ class ReplayBackend:
         self._coral: dict[int, tuple[float, float]] = {}
         self.matches: list[int] = []
 
-    def nearest(self, xy: np.ndarray, yaw: float) -> int | None:
-        """Index of the nearest logged frame within the tolerances, or None (out of support)."""
+    def nearest(self, xy: np.ndarray, yaw: float, z: float | None = None) -> int | None:
+        """Index of the nearest logged frame within the tolerances, or None (out of support).
+        ``z`` (m, up) is matched only with ``z_tol_m`` set (and ignored when None)."""
         q = np.array([xy[0], xy[1], self._lam * math.cos(yaw), self._lam * math.sin(yaw)])
-        k = min(16, len(self.data.images))
+        z_tol = self.config.z_tol_m if z is not None else None
+        zq = float(z) if z is not None else 0.0
+        k = min(16 if z_tol is None else 64, len(self.data.images))
         _, idx = self._tree.query(q, k=k)
         tol_yaw = math.radians(self.config.yaw_tol_deg)
         for i in np.atleast_1d(idx):
@@ -122,7 +126,8 @@ class ReplayBackend:
                 continue
             dp = float(np.hypot(*(self.data.xy[i] - xy)))
             dy = abs(float(wrap_angle(self.data.yaw[i] - yaw)))
-            if dp <= self.config.pos_tol_m and dy <= tol_yaw:
+            dz_ok = z_tol is None or abs(float(self.data.z[i]) - zq) <= z_tol
+            if dp <= self.config.pos_tol_m and dy <= tol_yaw and dz_ok:
                 return i
         return None
 
@@ -184,7 +189,7 @@ class ReplayBackend:
         return StepOutcome(s)
 
     def observe(self, state: RobotState) -> Observation:
-        i = self.nearest(state.position[:2], state.yaw)
+        i = self.nearest(state.position[:2], state.yaw, float(state.position[2]))
         if i is None:
             return Observation(None, float("nan"), float("nan"))
         self.matches.append(i)

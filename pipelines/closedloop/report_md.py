@@ -17,8 +17,10 @@ _DIV = [
     ("goal_bearing_entropy_nats", "goal-bearing entropy, nats", "{:.2f}"),
     ("yaw_class_entropy_nats", "yaw-class entropy, nats", "{:.2f}"),
     ("mean_abs_turn_rate", "mean abs turn rate, rad/s", "{:.3f}"),
-    ("collisions", "collisions", "{:.0f}"),
-    ("collisions_per_minute", "collisions per minute", "{:.2f}"),
+    ("collisions", "collisions (terrain)", "{:.0f}"),
+    ("collisions_per_minute", "collisions (terrain) per minute", "{:.2f}"),
+    ("edge_contacts", "contacts with the world's edge", "{:.0f}"),
+    ("edge_contacts_per_minute", "edge contacts per minute", "{:.2f}"),
 ]
 
 
@@ -52,14 +54,21 @@ def experiment_markdown(doc: dict[str, Any]) -> str:
         out.append(f"| {k} | {_est(v)} |")
     ag = doc.get("agreement", [])
     if ag:
+        ins = [r for r in ag if r["in_support"]]
         out += ["", "### Replay vs Reef (gc, same start and goal)", "",
+                f"In support: {sum(r['agree'] for r in ins)} of {len(ins)} agree; "
+                f"{len(ag) - len(ins)} of {len(ag)} left the logged support in Replay.", "",
                 "| mission | Reef wp | Replay wp | Reef end | Replay end | out of support "
-                "| agree |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+                "| frame offset m (mean, max) | deg (mean, max) | agree |",
+                "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for r in ag:
+            mm, md = r.get("match_m") or [], r.get("match_deg") or []
+            m_s = f"{mm[0]:.2f}, {mm[1]:.2f}" if mm else ""
+            d_s = f"{md[0]:.0f}, {md[1]:.0f}" if md else ""
             out.append(
                 f"| {r['mission']['name']} | {r['reef_waypoints']} | {r['replay_waypoints']} | "
                 f"{r['reef_end']} | {r['replay_end']} | {r['replay_out_of_support']} | "
-                f"{r['agree']} |"
+                f"{m_s} | {d_s} | {r['agree']} |"
             )
     out += ["", f"bc validation accuracy yaw {doc['bc_val']['yaw']:.2f}, pitch "
             f"{doc['bc_val']['pitch']:.2f}; gc yaw {doc['gc_val']['yaw']:.2f}, pitch "

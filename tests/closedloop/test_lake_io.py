@@ -14,11 +14,11 @@ from storage import Lake
 T0 = 1_700_000_000_000_000_000
 
 
-def _log(root: Path, log_id: str, collisions_s: list[float]) -> None:
+def _log(root: Path, log_id: str, collisions_s: list[float], kind: str = "terrain") -> None:
     """A straight 60 s log at 6 Hz, 0.4 m/s east, one segment, with logged collisions."""
     t = [T0 + int(round(k / 6 * 1e9)) for k in range(360)]
     x = [0.4 * k / 6 for k in range(360)]
-    run = {"collisions_json": json.dumps([[T0 + int(c * 1e9), "terrain", 0, 0, 0]
+    run = {"collisions_json": json.dumps([[T0 + int(c * 1e9), kind, 0, 0, 0]
                                           for c in collisions_s])}  # fmt: skip
     with Lake(root).transaction() as tx:
         tx.write("logs", log_id, {
@@ -41,6 +41,7 @@ def test_trajectories_are_cut_around_logged_collisions(tmp_path: Path) -> None:
     lake = Lake(tmp_path)
     assert list(collision_times_ns(lake, "aaaa000000000001") - T0) == [20 * 10**9, 50 * 10**9]
     assert log_collisions(tmp_path) == {"aaaa000000000001": 2, "aaaa000000000002": 0}
+    assert log_collisions(tmp_path, ("edge",)) == {"aaaa000000000001": 0, "aaaa000000000002": 0}
     whole = read_trajectories(tmp_path)
     assert sorted(len(t.xy) for t in whole) == [360, 360]
     cut = read_trajectories(tmp_path, collision_cut_s=(6.0, 2.0))
@@ -54,3 +55,11 @@ def test_trajectories_are_cut_around_logged_collisions(tmp_path: Path) -> None:
     assert not np.any((flown >= 14.0) & (flown <= 22.0)) and not np.any(
         (flown >= 44) & (flown <= 52)
     )
+
+
+def test_collisions_by_kind(tmp_path: Path) -> None:
+    _log(tmp_path, "aaaa000000000003", [10.0, 11.0, 12.0], kind="edge")
+    lake = Lake(tmp_path)
+    assert len(collision_times_ns(lake, "aaaa000000000003")) == 3
+    assert len(collision_times_ns(lake, "aaaa000000000003", ("terrain",))) == 0
+    assert log_collisions(tmp_path, ("edge",)) == {"aaaa000000000003": 3}

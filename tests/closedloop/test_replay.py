@@ -43,6 +43,20 @@ def test_nearest_frame_by_position_and_heading(logged_lake: dict[str, Any]) -> N
     assert b.nearest(far, 0.0) is None
 
 
+def test_depth_matched_only_with_a_depth_tolerance(logged_lake: dict[str, Any]) -> None:
+    data = read_replay_data(logged_lake["root"], pose_source="ground_truth")
+    i = 37
+    xy, yaw, z = data.xy[i], float(data.yaw[i]), float(data.z[i])
+    plain = ReplayBackend(data, ReplayConfig(pos_tol_m=0.5, yaw_tol_deg=20.0))
+    deep = ReplayBackend(data, ReplayConfig(pos_tol_m=0.5, yaw_tol_deg=20.0, z_tol_m=0.4))
+    assert plain.nearest(xy, yaw, z - 2.0) == i  # depth ignored
+    assert deep.nearest(xy, yaw, z) == i
+    j = deep.nearest(xy, yaw, z - 0.3)
+    assert j is not None and abs(float(data.z[j]) - (z - 0.3)) <= 0.4
+    assert deep.nearest(xy, yaw, z - 2.0) is None  # 2 m deeper than any frame here
+    assert deep.nearest(xy, yaw) == i  # no depth given: not matched
+
+
 def test_replay_agrees_with_reef_in_support(logged_lake: dict[str, Any]) -> None:
     """The logged run was Reef with this policy and start: Replay reaches the same waypoints,
     stays in support, and sees the same coral at the same poses."""
