@@ -40,6 +40,7 @@ from pipelines.closedloop.lake_io import log_collisions, read_diversity_inputs, 
 from pipelines.closedloop.missions import splice_missions, wrap_angle
 from pipelines.closedloop.replay import ReplayBackend
 from pipelines.configs import deep_merge
+from pipelines.version import code_version
 
 __all__ = ["SCALES", "ExperimentConfig", "ExperimentSummary", "run_experiment"]
 
@@ -49,6 +50,9 @@ _EVAL_FIELDS = frozenset(
      "agreement_trials", "episode", "gc_goal_clip_m", "gc_tau", "gc_train_overrides",
      "collision_cut_s"}
 )  # fmt: skip
+#: the code (stage packages, files) that makes the phases' data and policies
+_PHASE_CODE = ("sim", "ingest", "odometry", "relabel", "train", "policy.py",
+               "closedloop/collect.py", "closedloop/exploration.py")  # fmt: skip
 
 
 class ExperimentConfig(BaseModel):
@@ -144,8 +148,11 @@ class ExperimentConfig(BaseModel):
         return SCALES[name](seed)
 
     def phase_key(self) -> str:
-        """Hash of the fields that fix the data and the bc policy (not the eval)."""
+        """Hash of the fields that fix the data and the bc policy (not the eval), and of the
+        code of the stages that make them (:data:`_PHASE_CODE`): a cache built by other code
+        is not reused."""
         d = self.model_dump(mode="json", exclude=set(_EVAL_FIELDS))
+        d["code"] = {c: code_version(c) for c in _PHASE_CODE}
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     def gc_key(self) -> str:

@@ -34,3 +34,24 @@ def test_gc_key_follows_gc_training_only() -> None:
     assert more.phase_key() == med.phase_key() and more.gc_key() != med.gc_key()
     plain = med.model_copy(update={"gc_tau": None, "gc_train_overrides": {}})
     assert plain.gc_key() == plain.phase_key()
+
+
+def test_phase_key_follows_the_code_that_makes_the_data(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Another version of a data stage's code (the odometry's, as ``code_version`` reports
+    it) changes the key; the evaluation's source does not enter it."""
+    from pipelines import version
+    from pipelines.closedloop import experiment
+
+    med = ExperimentConfig.scale("medium")
+    before = med.phase_key()
+    assert (
+        "odometry" in experiment._PHASE_CODE
+        and "closedloop/evaluate.py" not in experiment._PHASE_CODE
+    )
+    real = version.code_version
+
+    def edited(stage: str | None = None) -> str:
+        return real(stage) + ("+" if stage == "odometry" else "")
+
+    monkeypatch.setattr(experiment, "code_version", edited)
+    assert med.phase_key() != before
