@@ -133,11 +133,13 @@ class ExperimentConfig(BaseModel):
         # The collision cut chosen on seed 1's six missions (2026-12-16): gc_clip 9.0 -> 9.5
         # waypoints of 10 (without it one mission ended in a collision at waypoint 4; with it
         # one left the world at waypoint 7), direct 10.0 with the cut; climb_tail 0.3 gave 10.0
-        # but 35 % less coral (134 vs 205 per mission, below direct's 158), so it stays off
+        # but 35 % less coral (134 vs 205 per mission, below direct's 158), so it stays off.
+        # 12 missions (2026-12-17): with 6, the mean's interval spanned 3 waypoints
         return m.model_copy(update={
             "expert_logs": 12, "expert_minutes": 5.0, "explore_logs": 12,
             "explore_minutes": 5.0, "plain_logs": 2, "train_overrides": over,
             "gc_goal_clip_m": 3.0, "collision_cut_s": (6.0, 2.0), "agreement_trials": 24,
+            "mission_trials": 12,
         })  # fmt: skip
 
     @classmethod
