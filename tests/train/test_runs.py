@@ -124,6 +124,31 @@ def test_dataset_images_match_their_frames(bc_lake: Path) -> None:
     assert torch.equal(aug[5][0], a1) and not torch.equal(a1, a2)
 
 
+def test_hflip_mirrors_image_yaw_and_goal_side_together(gc_lake: Path) -> None:
+    """A mirrored item is the plain item's image flipped left-right, its yaw class negated and
+    its goal's y (left) negated; about half the items are mirrored; a function of the seed."""
+    cfg = TINY.model_copy(update={"model": TINY.model.model_copy(update={"kind": "gc"})})
+    data = read_lake_data(gc_lake, cfg.data, kind="gc", read_goals=True)
+    off = cfg.augment.model_copy(update={"brightness": 0.0, "colour_cast": 0.0, "blur_prob": 0.0})
+    plain, flip = (
+        PolicyDataset(data.train, cfg.data, off.model_copy(update={"hflip": h}), seed=3,
+                      goal_mode="table")
+        for h in (False, True)
+    )  # fmt: skip
+    n, mirrored = min(len(plain), 60), 0
+    for i in range(n):
+        (a, ga, ya, pa), (b, gb, yb, pb) = plain[i], flip[i]
+        assert int(pb) == int(pa)
+        if torch.equal(a, b) and int(yb) == int(ya) and torch.equal(ga, gb):
+            continue
+        mirrored += 1
+        assert torch.equal(b, torch.flip(a, dims=[2])) and int(yb) == 6 - int(ya)
+        assert float(gb[0]) == float(ga[0]) and float(gb[1]) == -float(ga[1])
+    assert 0.25 * n < mirrored < 0.75 * n
+    again = PolicyDataset(data.train, cfg.data, flip.augment, seed=3, goal_mode="table")
+    assert all(torch.equal(again[i][0], flip[i][0]) for i in range(n))
+
+
 @pytest.mark.slow
 def test_gc_policy_yaw_follows_goal_left_to_right(gc_lake: Path, tmp_path: Path) -> None:
     cfg = preset("tiny", model={"kind": "gc", "goal_scale_m": 1.0}, optim={"epochs": 6})
