@@ -39,6 +39,7 @@ from pipelines.closedloop.evaluate import compare, make_env, make_policy, run_cl
 from pipelines.closedloop.lake_io import log_collisions, read_diversity_inputs, read_trajectories
 from pipelines.closedloop.missions import splice_missions, wrap_angle
 from pipelines.closedloop.replay import ReplayBackend
+from pipelines.closedloop.stats import rate_ratio
 from pipelines.configs import deep_merge
 from pipelines.version import code_version
 
@@ -134,10 +135,14 @@ class ExperimentConfig(BaseModel):
         # waypoints of 10 (without it one mission ended in a collision at waypoint 4; with it
         # one left the world at waypoint 7), direct 10.0 with the cut; climb_tail 0.3 gave 10.0
         # but 35 % less coral (134 vs 205 per mission, below direct's 158), so it stays off.
-        # 12 missions (2026-12-17): with 6, the mean's interval spanned 3 waypoints
+        # 12 missions (2026-12-17): with 6, the mean's interval spanned 3 waypoints.
+        # gc trained with mirrored images (yaw class and goal side negated), chosen on seed 2's
+        # 30 pairs (2026-12-17): gc_clip collisions 3 -> 1 of 30, reached 27 -> 29
+        gc_over = deep_merge(dict(m.gc_train_overrides), {"augment": {"hflip": True}})
         return m.model_copy(update={
             "expert_logs": 12, "expert_minutes": 5.0, "explore_logs": 12,
             "explore_minutes": 5.0, "plain_logs": 2, "train_overrides": over,
+            "gc_train_overrides": gc_over,
             "gc_goal_clip_m": 3.0, "collision_cut_s": (6.0, 2.0), "agreement_trials": 24,
             "mission_trials": 12,
         })  # fmt: skip
@@ -336,6 +341,9 @@ def run_experiment(
         "exploration": _diversity(lake, config.tau, config.explore_minutes),
         "bc_plain": _diversity(out / "lake_bc_plain", config.tau, config.explore_minutes),
     }
+    ex, pl_ = diversity["exploration"], diversity["bc_plain"]
+    coll_ratio = rate_ratio(int(ex["collisions"]), ex["logs"] * config.explore_minutes,
+                            int(pl_["collisions"]), pl_["logs"] * config.explore_minutes)  # fmt: skip
     secs["phase2"] = float(sum(p2["seconds"].values()))
     log(f"phase 2: {p2['seconds']}, diversity {json.dumps(diversity)}")
 
@@ -431,7 +439,8 @@ def run_experiment(
         "gc_val": {"yaw": gc["val_yaw"], "pitch": gc["val_pitch"]},
         "phase_seconds": {"phase1": bc["seconds"], "phase2": p2["seconds"]},
         "aggregates": aggregates, "comparison_gc_vs_direct": comparison,
-        "diversity": diversity, "agreement": agreement, "seconds": secs,
+        "diversity": diversity, "collision_rate_ratio": coll_ratio.as_dict(),
+        "agreement": agreement, "seconds": secs,
         "eval_ids": {k: v.eval_id for k, v in res.items()},
     }  # fmt: skip
     report.write_text(json.dumps(doc, indent=1, sort_keys=True, default=float))

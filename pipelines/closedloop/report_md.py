@@ -38,6 +38,10 @@ def experiment_markdown(doc: dict[str, Any]) -> str:
         a, b = div["exploration"].get(k), div["bc_plain"].get(k)
         if a is not None and b is not None:
             out.append(f"| {name} | {fmt.format(a)} | {fmt.format(b)} |")
+    rr = doc.get("collision_rate_ratio")
+    if rr is not None:
+        out += ["", f"Terrain collision rate, exploration / plain BC: {_est(rr)} (exact "
+                f"conditional 95% interval over {rr['n']} collisions)."]  # fmt: skip
     out += ["", "### Closed loop in Reef (95% intervals: Wilson for rates, bootstrap for means)",
             "", "| run | n | reached | collisions | waypoints reached | coral visible | time s "
             "| path m | end reasons |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip

@@ -9,7 +9,9 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-__all__ = ["Estimate", "bootstrap_mean", "paired_difference", "paired_ratio", "wilson"]
+__all__ = [
+    "Estimate", "bootstrap_mean", "paired_difference", "paired_ratio", "rate_ratio", "wilson",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,31 @@ def wilson(successes: int, n: int, level: float = 0.95) -> Estimate:
         raise ValueError(f"successes={successes} must lie in [0, n={n}]")
     ci = stats.binomtest(int(successes), int(n)).proportion_ci(level, method="wilson")
     return Estimate(successes / n, float(ci.low), float(ci.high), int(n), level)
+
+
+def rate_ratio(
+    events_a: int, exposure_a: float, events_b: int, exposure_b: float, level: float = 0.95
+) -> Estimate:
+    """Ratio of two Poisson event rates, ``(events_a / exposure_a) / (events_b /
+    exposure_b)``, with the exact conditional interval: given the total, ``events_a`` is
+    binomial with ``p = r e_a / (r e_a + e_b)``; the Clopper-Pearson interval of ``p`` maps
+    to one of ``r``. Exposures in any one unit (minutes, say); ``n`` is the total of events.
+    The value is ``inf`` when ``events_b`` is 0; no events at all give ``[0, inf]``."""
+    if exposure_a <= 0 or exposure_b <= 0:
+        raise ValueError(f"exposures must be positive, got {exposure_a} and {exposure_b}")
+    if events_a < 0 or events_b < 0:
+        raise ValueError(f"event counts must not be negative, got {events_a} and {events_b}")
+    n = int(events_a) + int(events_b)
+    k = exposure_b / exposure_a
+
+    def odds(p: float) -> float:
+        return float("inf") if p >= 1.0 else p / (1.0 - p) * k
+
+    if n == 0:
+        return Estimate(float("nan"), 0.0, float("inf"), 0, level)
+    ci = stats.binomtest(int(events_a), n).proportion_ci(level, method="exact")
+    value = odds(events_a / n)
+    return Estimate(value, odds(float(ci.low)), odds(float(ci.high)), n, level)
 
 
 def _percentile_ci(boot: np.ndarray, level: float) -> tuple[float, float]:

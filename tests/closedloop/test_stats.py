@@ -6,10 +6,16 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipelines.closedloop.stats import bootstrap_mean, paired_difference, paired_ratio, wilson
+from pipelines.closedloop.stats import (
+    bootstrap_mean,
+    paired_difference,
+    paired_ratio,
+    rate_ratio,
+    wilson,
+)
 
 
 @given(st.integers(1, 200), st.data())
@@ -61,3 +67,27 @@ def test_diversity_measures() -> None:
     assert histogram_entropy(spread, bins=16) == pytest.approx(math.log(16))
     # wrapping: angles either side of +-pi are close, not opposite
     assert circular_spread(np.array([np.pi - 0.01, -np.pi + 0.01])) < 1e-3
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 40), st.integers(1, 40), st.floats(1.0, 500.0), st.floats(1.0, 500.0))
+def test_rate_ratio_swaps_to_its_inverse(a: int, b: int, ea: float, eb: float) -> None:
+    """Swapping the two arms inverts the ratio and its interval; the interval holds the value."""
+    r, s = rate_ratio(a, ea, b, eb), rate_ratio(b, eb, a, ea)
+    assert r.lo <= r.value <= r.hi and r.n == a + b
+    assert np.isclose(r.value * s.value, 1.0) or (a == 0 and np.isinf(s.value))
+    assert np.isclose(r.lo * s.hi, 1.0) or (r.lo == 0 and np.isinf(s.hi))
+
+
+def test_rate_ratio_known_values() -> None:
+    """26 events in 60 min vs 6 in 10: ratio 0.72, exact interval [0.29, 2.15]; equal rates
+    with many events give an interval tight about 1; no events say nothing."""
+    r = rate_ratio(26, 60.0, 6, 10.0)
+    assert r.value == pytest.approx(26 / 60 / 0.6)
+    assert (round(r.lo, 2), round(r.hi, 2)) == (0.29, 2.15)
+    big = rate_ratio(1000, 100.0, 1000, 100.0)
+    assert big.value == 1.0 and 0.9 < big.lo < 1.0 < big.hi < 1.1
+    none = rate_ratio(0, 5.0, 0, 5.0)
+    assert none.lo == 0.0 and np.isinf(none.hi)
+    with pytest.raises(ValueError, match="exposures"):
+        rate_ratio(1, 0.0, 1, 1.0)
