@@ -136,13 +136,12 @@ class ExperimentConfig(BaseModel):
         # one left the world at waypoint 7), direct 10.0 with the cut; climb_tail 0.3 gave 10.0
         # but 35 % less coral (134 vs 205 per mission, below direct's 158), so it stays off.
         # 12 missions (2026-12-17): with 6, the mean's interval spanned 3 waypoints.
-        # gc trained with mirrored images (yaw class and goal side negated), chosen on seed 2's
-        # 30 pairs (2026-12-17): gc_clip collisions 3 -> 1 of 30, reached 27 -> 29
-        gc_over = deep_merge(dict(m.gc_train_overrides), {"augment": {"hflip": True}})
+        # gc trained on mirrored images too (augment.hflip), chosen on seed 2's 30 pairs
+        # (gc_clip collisions 3 -> 1), held on seed 0 (1 -> 1) but not on seed 3 (1 -> 4,
+        # reached 28 -> 24): not kept (docs/experiment.md)
         return m.model_copy(update={
             "expert_logs": 12, "expert_minutes": 5.0, "explore_logs": 12,
             "explore_minutes": 5.0, "plain_logs": 2, "train_overrides": over,
-            "gc_train_overrides": gc_over,
             "gc_goal_clip_m": 3.0, "collision_cut_s": (6.0, 2.0), "agreement_trials": 24,
             "mission_trials": 12,
         })  # fmt: skip
