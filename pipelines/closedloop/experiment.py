@@ -340,9 +340,10 @@ def run_experiment(
         "exploration": _diversity(lake, config.tau, config.explore_minutes),
         "bc_plain": _diversity(out / "lake_bc_plain", config.tau, config.explore_minutes),
     }
-    ex, pl_ = diversity["exploration"], diversity["bc_plain"]
+    # terrain collisions per simulated minute, exploration over plain bc (exact interval)
+    ex, bcp = diversity["exploration"], diversity["bc_plain"]
     coll_ratio = rate_ratio(int(ex["collisions"]), ex["logs"] * config.explore_minutes,
-                            int(pl_["collisions"]), pl_["logs"] * config.explore_minutes)  # fmt: skip
+                            int(bcp["collisions"]), bcp["logs"] * config.explore_minutes)  # fmt: skip
     secs["phase2"] = float(sum(p2["seconds"].values()))
     log(f"phase 2: {p2['seconds']}, diversity {json.dumps(diversity)}")
 
