@@ -1,0 +1,45 @@
+"""The paper's experiment end to end at the toy scale: every phase through the stages' real
+entry functions (simulator, ingest, odometry, relabel, training, Reef, Replay), then a rerun
+served from the phase caches that gives the same evaluation."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from pipelines.closedloop.experiment import ExperimentConfig, run_experiment
+from storage import Lake
+
+
+@pytest.mark.slow
+def test_quick_experiment_reports_every_phase_and_reruns_from_its_caches(tmp_path: Path) -> None:
+    cfg = ExperimentConfig.quick(seed=0)
+    lake, out = tmp_path / "lake", tmp_path / "out"
+    first: list[str] = []
+    s = run_experiment(lake, out_dir=out, config=cfg, log=first.append)
+    doc = json.loads(s.report.read_text())
+    names = {k.split(" (")[0] for k in doc["aggregates"]}
+    assert {"gc", "direct", "gc_missions", "direct_missions"} <= names
+    for a in doc["aggregates"].values():
+        assert 0.0 <= a["reached"]["lo"] <= a["reached"]["value"] <= a["reached"]["hi"] <= 1.0
+    assert {"exploration", "bc_plain"} <= set(doc["diversity"])
+    rr = doc["collision_rate_ratio"]
+    n = doc["diversity"]["exploration"]["collisions"] + doc["diversity"]["bc_plain"]["collisions"]
+    assert rr["n"] == n and rr["lo"] <= rr["hi"]
+    assert math.isnan(rr["value"]) if n == 0 else rr["lo"] <= rr["value"] <= rr["hi"]
+    assert len(doc["agreement"]) == cfg.agreement_trials
+    assert all(p.exists() and p.stat().st_size > 0 for p in s.plots)
+    md = (out / "experiment.md").read_text()
+    assert "Terrain collision rate, exploration / plain BC" in md and "Replay vs Reef" in md
+    rows = Lake(lake).read("closed_loop")
+    assert rows.height == 2 * cfg.trials + 2 * cfg.mission_trials  # gc and direct, no clip
+    assert not any("reusing" in m for m in first)
+
+    again: list[str] = []
+    s2 = run_experiment(lake, out_dir=out, config=cfg, log=again.append)
+    assert sum("reusing" in m for m in again) == 3  # phase 1, phase 2, gc training
+    assert s2.aggregates == s.aggregates and s2.comparison == s.comparison
+    assert s2.agreement == s.agreement
