@@ -44,7 +44,10 @@ def print_aggregate(title: str, agg: dict[str, Any]) -> None:
 def closed_loop(
     lake: Annotated[Path, typer.Option(help="lake root folder")],
     policy: Annotated[str, typer.Option(help="direct | bc | gc")],
-    run: Annotated[Path | None, typer.Option(help="training run directory (bc, gc)")] = None,
+    run: Annotated[
+        list[Path] | None,
+        typer.Option(help="training run directory (bc, gc); repeat it for an ensemble"),
+    ] = None,
     trials: Annotated[int, typer.Option(help="episodes")] = 30,
     seed: Annotated[int, typer.Option(help="seed of missions and episodes")] = 0,
     env: Annotated[str, typer.Option(help="reef | replay")] = "reef",
@@ -93,7 +96,9 @@ def closed_loop(
             },
             "closed-loop options",
         )  # fmt: skip
-        s = run_closed_loop(lake, policy=policy, run_dir=run, config=cfg, json_path=json_out)
+        s = run_closed_loop(
+            lake, policy=policy, run_dir=run or None, config=cfg, json_path=json_out
+        )
     except _errors() as e:
         _fail(str(e))
     print_aggregate(f"{s.policy} in {s.env}, {s.missions} missions, seed {seed}", s.aggregate)

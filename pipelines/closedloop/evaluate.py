@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,7 @@ from pipelines.closedloop.missions import (
 )
 from pipelines.closedloop.policies import (
     DirectPolicy,
+    EnsemblePolicy,
     GoalClipPolicy,
     GoalFreePolicy,
     load_trained_policy,
@@ -53,7 +55,20 @@ __all__ = [
     "make_env",
     "make_policy",
     "run_closed_loop",
+    "run_dirs",
 ]
+
+#: one training run directory, or several whose policies are averaged (an ensemble)
+RunDirs = str | Path | Sequence[str | Path] | None
+
+
+def run_dirs(run_dir: RunDirs) -> list[Path]:
+    """The run directories of ``run_dir`` (one path or a sequence of them; None: none)."""
+    if run_dir is None:
+        return []
+    if isinstance(run_dir, str | Path):
+        return [Path(run_dir)]
+    return [Path(r) for r in run_dir]
 
 
 def episode_seed(seed: int, i: int) -> int:
@@ -61,18 +76,21 @@ def episode_seed(seed: int, i: int) -> int:
     return int(np.random.SeedSequence([seed, i]).generate_state(1)[0])
 
 
-def make_policy(name: str, run_dir: str | Path | None, config: ClosedLoopConfig) -> Policy:
-    """``direct``, or a trained ``bc``/``gc`` run (``bc`` never sees the goal)."""
+def make_policy(name: str, run_dir: RunDirs, config: ClosedLoopConfig) -> Policy:
+    """``direct``, or a trained ``bc``/``gc`` run (``bc`` never sees the goal); several runs
+    make an :class:`EnsemblePolicy` of their distributions."""
     if name == "direct":
         return DirectPolicy(config.direct)
     if name not in ("bc", "gc"):
         raise ConfigError(f"policy must be direct, bc or gc, got {name!r}")
-    if run_dir is None:
+    dirs = run_dirs(run_dir)
+    if not dirs:
         raise ConfigError(f"policy {name!r} needs --run RUN_DIR")
     opts: dict[str, Any] = {"seed": config.seed}
     if config.mc_samples is not None:
         opts["n_samples"] = config.mc_samples
-    p = load_trained_policy(run_dir, **opts)
+    members = [load_trained_policy(d, **opts) for d in dirs]
+    p = members[0] if len(members) == 1 else EnsemblePolicy(members)
     if name == "bc":
         return GoalFreePolicy(p)
     return p if config.goal_clip_m is None else GoalClipPolicy(p, config.goal_clip_m)
@@ -235,19 +253,20 @@ def run_closed_loop(
     lake_root: str | Path,
     *,
     policy: str,
-    run_dir: str | Path | None = None,
+    run_dir: RunDirs = None,
     config: ClosedLoopConfig,
     missions: list[Mission] | None = None,
     json_path: str | Path | None = None,
 ) -> ClosedLoopSummary:
     """Evaluate ``policy`` over ``config.trials`` missions (built from the seed unless given),
-    write the ``closed_loop`` rows and the JSON of every episode; same config, same numbers."""
+    write the ``closed_loop`` rows and the JSON of every episode; same config, same numbers.
+    Several ``run_dir`` are one ensemble policy, its ``run_id`` their names joined by '+'."""
     t0 = time.perf_counter()
     pol = make_policy(policy, run_dir, config)
     env = make_env(lake_root, config, render_images=policy != "direct")
     ms = missions if missions is not None else build_missions(lake_root, config, env.backend.bounds)
     results = evaluate(env, pol, ms, seed=config.seed, action=config.episode.action)
-    run_id = Path(run_dir).name if run_dir is not None else ""
+    run_id = "+".join(d.name for d in run_dirs(run_dir))
     eval_id = _eval_id(policy, run_id, config)
     agg = aggregate(results, seed=config.seed)
     rows = rows_of(results, policy, run_id, config.env, config.seed)

@@ -13,6 +13,7 @@ a JSON report go to ``out_dir``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import importlib
 import json
@@ -49,7 +50,7 @@ __all__ = ["SCALES", "ExperimentConfig", "ExperimentSummary", "run_experiment"]
 _EVAL_FIELDS = frozenset(
     {"trials", "mission_trials", "n_waypoints", "goal_range_m", "spacing_m",
      "agreement_trials", "episode", "gc_goal_clip_m", "gc_tau", "gc_train_overrides",
-     "collision_cut_s"}
+     "collision_cut_s", "gc_members"}
 )  # fmt: skip
 #: the code (stage packages, files) that makes the phases' data and policies
 _PHASE_CODE = ("sim", "ingest", "odometry", "relabel", "train", "policy.py",
@@ -77,6 +78,9 @@ class ExperimentConfig(BaseModel):
     gc_tau: int | None = Field(None, ge=1)
     #: overrides of the gc training only (after ``train_overrides``)
     gc_train_overrides: dict[str, Any] = Field(default_factory=dict)
+    #: gc trainings, seeded ``seed + 100 i``, whose distributions the evaluated gc averages
+    #: (``EnsemblePolicy``); 1: one network
+    gc_members: int = Field(1, ge=1)
     trials: int = Field(30, ge=1)
     mission_trials: int = Field(10, ge=1)
     n_waypoints: int = Field(10, ge=1)
@@ -161,13 +165,22 @@ class ExperimentConfig(BaseModel):
         d["code"] = {c: code_version(c) for c in _PHASE_CODE}
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
-    def gc_key(self) -> str:
-        """:meth:`phase_key` with the gc training's own fields."""
+    def gc_key(self, member: int = 0) -> str:
+        """:meth:`phase_key` with the gc training's own fields (and the ensemble member's
+        index, from 1: member 0 keeps the key of a one-network gc)."""
         if self.gc_tau is None and not self.gc_train_overrides:
-            return self.phase_key()
-        over = json.dumps(self.gc_train_overrides, sort_keys=True)
-        blob = f"{self.phase_key()}|gc_tau={self.gc_tau}|{over}".encode()
-        return hashlib.sha256(blob).hexdigest()[:16]
+            key = self.phase_key()
+        else:
+            over = json.dumps(self.gc_train_overrides, sort_keys=True)
+            blob = f"{self.phase_key()}|gc_tau={self.gc_tau}|{over}".encode()
+            key = hashlib.sha256(blob).hexdigest()[:16]
+        if member == 0:
+            return key
+        return hashlib.sha256(f"{key}|member={member}".encode()).hexdigest()[:16]
+
+    def gc_seed(self, member: int) -> int:
+        """Training seed of gc ensemble member ``member`` (0: the experiment's seed)."""
+        return self.seed + 100 * member
 
 
 SCALES: dict[str, Callable[[int], ExperimentConfig]] = {
@@ -283,11 +296,11 @@ def run_experiment(
 
     key = config.phase_key()
 
-    def train_cfg(kind: str, **extra: Any) -> Any:
+    def train_cfg(kind: str, seed: int = config.seed, **extra: Any) -> Any:
         over = deep_merge(dict(config.train_overrides), {"model": {"kind": kind}, **extra})
         if kind == "gc":
             over = deep_merge(over, config.gc_train_overrides)
-        return st["preset"](config.train_preset, seed=config.seed, **over)
+        return st["preset"](config.train_preset, seed=seed, **over)
 
     # ---- phase 1: expert logs, behaviour cloning
     def phase1() -> dict[str, Any]:
@@ -348,16 +361,23 @@ def run_experiment(
     log(f"phase 2: {p2['seconds']}, diversity {json.dumps(diversity)}")
 
     # ---- phase 3: goal-conditioned policy, closed-loop evaluation
-    def train_gc() -> dict[str, Any]:
+    def train_gc(member: int) -> dict[str, Any]:
         t0 = time.perf_counter()
-        gc = _call("gc training", st["run_train"], lake, out_dir=out / "runs",
-                   config=train_cfg("gc", data={"tau": config.gc_tau or config.tau}))  # fmt: skip
+        cfg = train_cfg("gc", config.gc_seed(member), data={"tau": config.gc_tau or config.tau})
+        gc = _call("gc training", st["run_train"], lake, out_dir=out / "runs", config=cfg)
         return {"run_dir": str(gc.run_dir), "run_id": gc.run_id, "val_yaw": gc.val_acc_yaw,
                 "val_pitch": gc.val_acc_pitch, "seconds": time.perf_counter() - t0}  # fmt: skip
 
-    gc = _cached(out, "train_gc", config.gc_key(), train_gc, log)
-    secs["train_gc"] = float(gc["seconds"])
-    log(f"phase 3: gc {gc['run_id']} val yaw {gc['val_yaw']:.2f} in {gc['seconds']:.0f} s")
+    members = [
+        _cached(out, "train_gc" + (f"_{i}" if i else ""), config.gc_key(i),
+                functools.partial(train_gc, i), log)
+        for i in range(config.gc_members)
+    ]  # fmt: skip
+    gc = members[0]
+    gc_runs = [m["run_dir"] for m in members]
+    secs["train_gc"] = float(sum(m["seconds"] for m in members))
+    for m in members:
+        log(f"phase 3: gc {m['run_id']} val yaw {m['val_yaw']:.2f} in {m['seconds']:.0f} s")
     ep = config.episode
     base = ClosedLoopConfig(
         trials=config.trials, seed=config.seed, env="reef", missions="goal", world=config.world,
@@ -366,7 +386,7 @@ def run_experiment(
     )  # fmt: skip
     t0 = time.perf_counter()
     res = {
-        "gc": run_closed_loop(lake, policy="gc", run_dir=gc["run_dir"], config=base,
+        "gc": run_closed_loop(lake, policy="gc", run_dir=gc_runs, config=base,
                               json_path=out / "closed_loop_gc.json"),
         "direct": run_closed_loop(lake, policy="direct", config=base,
                                   json_path=out / "closed_loop_direct.json"),
@@ -374,7 +394,7 @@ def run_experiment(
     clip = config.gc_goal_clip_m
     if clip is not None:
         res["gc_clip"] = run_closed_loop(
-            lake, policy="gc", run_dir=gc["run_dir"], json_path=out / "closed_loop_gc_clip.json",
+            lake, policy="gc", run_dir=gc_runs, json_path=out / "closed_loop_gc_clip.json",
             config=base.model_copy(update={"goal_clip_m": clip}),
         )  # fmt: skip
     comparison = compare(list(res["gc"].results), list(res["direct"].results), seed=config.seed)
@@ -398,13 +418,13 @@ def run_experiment(
     )
     mission_cfg = base.model_copy(update={"missions": "spliced", "mission": mcfg,
                                           "trials": config.mission_trials})  # fmt: skip
-    res["gc_missions"] = run_closed_loop(lake, policy="gc", run_dir=gc["run_dir"], config=mission_cfg,
+    res["gc_missions"] = run_closed_loop(lake, policy="gc", run_dir=gc_runs, config=mission_cfg,
                                          missions=missions, json_path=out / "missions_gc.json")  # fmt: skip
     res["direct_missions"] = run_closed_loop(lake, policy="direct", config=mission_cfg,
                                              missions=missions, json_path=out / "missions_direct.json")  # fmt: skip
     if clip is not None:
         res["gc_clip_missions"] = run_closed_loop(
-            lake, policy="gc", run_dir=gc["run_dir"], missions=missions,
+            lake, policy="gc", run_dir=gc_runs, missions=missions,
             config=mission_cfg.model_copy(update={"goal_clip_m": clip}),
             json_path=out / "missions_gc_clip.json",
         )  # fmt: skip
@@ -412,7 +432,7 @@ def run_experiment(
     # Replay vs Reef: same policy, same start, from logged poses of an exploration log
     t0 = time.perf_counter()
     log(f"missions: {secs['eval_missions']:.0f} s")
-    agreement = _agreement(lake, Path(gc["run_dir"]), base, trajs, config)
+    agreement = _agreement(lake, gc_runs, base, trajs, config)
     secs["agreement"] = time.perf_counter() - t0
 
     from pipelines.closedloop import plots
@@ -434,9 +454,10 @@ def run_experiment(
     report = out / "report.json"
     doc = {
         "config": config.model_dump(mode="json"),
-        "runs": {"bc": bc["run_dir"], "gc": gc["run_dir"]},
+        "runs": {"bc": bc["run_dir"], "gc": gc["run_dir"], "gc_members": gc_runs},
         "bc_val": {"yaw": bc["val_yaw"], "pitch": bc["val_pitch"]},
         "gc_val": {"yaw": gc["val_yaw"], "pitch": gc["val_pitch"]},
+        "gc_members_val": [{"yaw": m["val_yaw"], "pitch": m["val_pitch"]} for m in members],
         "phase_seconds": {"phase1": bc["seconds"], "phase2": p2["seconds"]},
         "aggregates": aggregates, "comparison_gc_vs_direct": comparison,
         "diversity": diversity, "collision_rate_ratio": coll_ratio.as_dict(),
@@ -454,7 +475,11 @@ def run_experiment(
 
 
 def _agreement(
-    lake: Path, gc_run: Path, base: ClosedLoopConfig, trajs: list[Any], config: ExperimentConfig
+    lake: Path,
+    gc_run: list[str],
+    base: ClosedLoopConfig,
+    trajs: list[Any],
+    config: ExperimentConfig,
 ) -> list[dict[str, Any]]:
     """gc from logged starts (position, heading and depth of the logged frame there) toward a
     logged pose ~10 s later, in Reef and in Replay (ground truth poses of the exploration

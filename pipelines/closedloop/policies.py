@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +21,7 @@ from pipelines.policy import Policy, one_hot
 
 __all__ = [
     "DirectPolicy",
+    "EnsemblePolicy",
     "GoalClipPolicy",
     "GoalFreePolicy",
     "direct_yaw_class",
@@ -87,6 +89,29 @@ class GoalClipPolicy:
         reset = getattr(self.policy, "reset", None)
         if callable(reset):
             reset()
+
+
+class EnsemblePolicy:
+    """The mean of several policies' distributions (an equal-weight mixture): networks trained
+    alike with different seeds disagree where the data say little, and their mixture is less
+    sure there than any one of them. Each member keeps its own smoothing and noise stream."""
+
+    def __init__(self, policies: Sequence[Policy]) -> None:
+        if not policies:
+            raise PolicyError("an ensemble needs at least one policy")
+        self.policies = list(policies)
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        outs = [p.predict(image, goal) for p in self.policies]
+        yaw = np.mean([np.asarray(y, np.float64) for y, _ in outs], axis=0)
+        pitch = np.mean([np.asarray(q, np.float64) for _, q in outs], axis=0)
+        return yaw, pitch
+
+    def reset(self) -> None:
+        for p in self.policies:
+            reset = getattr(p, "reset", None)
+            if callable(reset):
+                reset()
 
 
 def load_trained_policy(run_dir: str | Path, *, threads: int | None = 1, **options: Any) -> Policy:

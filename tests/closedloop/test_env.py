@@ -139,3 +139,31 @@ def test_goal_clip_keeps_direction_and_caps_range() -> None:
     p.predict(np.zeros((4, 4, 3), np.uint8), np.array([1.0, 1.0]))
     np.testing.assert_allclose(seen[0], [1.2, -1.6])  # 50 m at (0.6, -0.8) -> 2 m
     np.testing.assert_allclose(seen[1], [1.0, 1.0])  # within range: unchanged
+
+
+def test_ensemble_averages_its_members_and_resets_them() -> None:
+    """The ensemble's distributions are the members' mean (still distributions), computed from
+    the same image and goal; reset reaches every member."""
+    from pipelines.closedloop.policies import EnsemblePolicy
+    from tests.closedloop.conftest import BrightSidePolicy
+
+    resets: list[int] = []
+
+    class Counting(DirectPolicy):
+        def reset(self) -> None:
+            resets.append(1)
+
+    img = np.zeros((36, 48, 3), np.uint8)
+    img[:, :24] = 200  # bright left half: BrightSidePolicy turns one class further left
+    goal = np.array([3.0, 0.5])
+    a, b = BrightSidePolicy(), Counting()
+    yaw, pitch = EnsemblePolicy([a, b]).predict(img, goal)
+    (ya, pa), (yb, pb) = a.predict(img, goal), b.predict(img, goal)
+    np.testing.assert_allclose(yaw, (ya + yb) / 2)
+    np.testing.assert_allclose(pitch, (pa + pb) / 2)
+    assert np.isclose(yaw.sum(), 1.0) and np.argmax(ya) != np.argmax(yb)
+    e = EnsemblePolicy([b, Counting()])
+    e.reset()
+    assert len(resets) == 2
+    with pytest.raises(Exception, match="at least one"):
+        EnsemblePolicy([])

@@ -34,6 +34,11 @@ def test_gc_key_follows_gc_training_only() -> None:
     assert more.phase_key() == med.phase_key() and more.gc_key() != med.gc_key()
     plain = med.model_copy(update={"gc_tau": None, "gc_train_overrides": {}})
     assert plain.gc_key() == plain.phase_key()
+    # an ensemble keeps the one-network gc as member 0 and adds members of their own key
+    ens = med.model_copy(update={"gc_members": 3})
+    assert ens.phase_key() == med.phase_key() and ens.gc_key(0) == med.gc_key()
+    keys = {ens.gc_key(i) for i in range(3)} | {plain.gc_key(1)}
+    assert len(keys) == 4 and [ens.gc_seed(i) for i in range(3)] == [0, 100, 200]
 
 
 def test_phase_key_follows_the_code_that_makes_the_data(monkeypatch: pytest.MonkeyPatch) -> None:

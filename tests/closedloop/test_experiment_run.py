@@ -8,6 +8,7 @@ import json
 import math
 from pathlib import Path
 
+import polars as pl
 import pytest
 
 from pipelines.closedloop.experiment import ExperimentConfig, run_experiment
@@ -43,3 +44,14 @@ def test_quick_experiment_reports_every_phase_and_reruns_from_its_caches(tmp_pat
     assert sum("reusing" in m for m in again) == 3  # phase 1, phase 2, gc training
     assert s2.aggregates == s.aggregates and s2.comparison == s.comparison
     assert s2.agreement == s.agreement
+
+    # a two-network gc ensemble: the first network from the cache, the second trained
+    ens: list[str] = []
+    s3 = run_experiment(lake, out_dir=out, config=cfg.model_copy(update={"gc_members": 2}),
+                        log=ens.append)  # fmt: skip
+    assert sum("reusing" in m for m in ens) == 3
+    doc3 = json.loads(s3.report.read_text())
+    members = doc3["runs"]["gc_members"]
+    assert len(members) == 2 and members[0] == s.runs["gc"] and Path(members[1]).is_dir()
+    gc_ids = set(Lake(lake).read("closed_loop").filter(pl.col("policy") == "gc")["run_id"])
+    assert "+".join(Path(m).name for m in members) in gc_ids
