@@ -145,7 +145,8 @@ class ExperimentConfig(BaseModel):
         # reached 28 -> 24): not kept (docs/experiment.md)
         # gc_members 3 (an ensemble of three trainings) measured on seeds 0, 2, 3: more
         # collisions than the one network on seed 2 (5 of 30 against 3) and less coral on
-        # seed 3 (1.10x against 1.14x), at three times the cost: one network
+        # seeds 0 and 3 (1.07x against 1.32x, 1.10x against 1.14x), at three times the cost:
+        # one network
         return m.model_copy(update={
             "expert_logs": 12, "expert_minutes": 5.0, "explore_logs": 12,
             "explore_minutes": 5.0, "plain_logs": 2, "train_overrides": over,
