@@ -40,6 +40,13 @@ def direct_yaw_class(goal: np.ndarray | None, gain_per_rad: float) -> int:
     return int(max(-3, min(3, c)))
 
 
+def _reset(policy: Policy) -> None:
+    """Start a new episode of ``policy`` where it keeps state (a ``reset`` method)."""
+    reset = getattr(policy, "reset", None)
+    if callable(reset):
+        reset()
+
+
 class DirectPolicy:
     """The paper's direct baseline: turn toward the goal in proportion to its bearing, pitch 0,
     no vision (the image is ignored)."""
@@ -61,9 +68,7 @@ class GoalFreePolicy:
         return self.policy.predict(image, None)
 
     def reset(self) -> None:
-        reset = getattr(self.policy, "reset", None)
-        if callable(reset):
-            reset()
+        _reset(self.policy)
 
 
 class GoalClipPolicy:
@@ -86,9 +91,7 @@ class GoalClipPolicy:
         return self.policy.predict(image, goal)
 
     def reset(self) -> None:
-        reset = getattr(self.policy, "reset", None)
-        if callable(reset):
-            reset()
+        _reset(self.policy)
 
 
 class EnsemblePolicy:
@@ -109,9 +112,7 @@ class EnsemblePolicy:
 
     def reset(self) -> None:
         for p in self.policies:
-            reset = getattr(p, "reset", None)
-            if callable(reset):
-                reset()
+            _reset(p)
 
 
 def load_trained_policy(run_dir: str | Path, *, threads: int | None = 1, **options: Any) -> Policy:
