@@ -144,6 +144,7 @@ def test_goal_clip_keeps_direction_and_caps_range() -> None:
 def test_ensemble_averages_its_members_and_resets_them() -> None:
     """The ensemble's distributions are the members' mean (still distributions), computed from
     the same image and goal; reset reaches every member."""
+    from pipelines.closedloop.errors import PolicyError
     from pipelines.closedloop.policies import EnsemblePolicy
     from tests.closedloop.conftest import BrightSidePolicy
 
@@ -165,5 +166,5 @@ def test_ensemble_averages_its_members_and_resets_them() -> None:
     e = EnsemblePolicy([b, Counting()])
     e.reset()
     assert len(resets) == 2
-    with pytest.raises(Exception, match="at least one"):
+    with pytest.raises(PolicyError, match="at least one"):
         EnsemblePolicy([])
