@@ -15,6 +15,7 @@ import numpy as np
 from pipelines.closedloop.env import NavEnv
 from pipelines.closedloop.errors import PolicyError
 from pipelines.closedloop.missions import Mission
+from pipelines.closedloop.policies import reset_policy
 from pipelines.policy import Policy, classes_from_probs
 
 __all__ = ["EpisodeResult", "run_episode"]
@@ -72,12 +73,7 @@ def run_episode(
 ) -> EpisodeResult:
     """Drive ``policy`` through ``mission`` in ``env`` until the episode ends (classes by
     ``action``, the pitch's climbs by the env's ``EpisodeConfig.climb_tail``)."""
-    reset = getattr(policy, "reset", None)
-    if callable(reset):
-        try:
-            reset(seed)
-        except TypeError:
-            reset()
+    reset_policy(policy, seed)
     rng = np.random.default_rng(seed) if action == "sample" else None
     climb_tail = env.config.climb_tail
     obs, info = env.reset(seed=seed, options={"mission": mission})

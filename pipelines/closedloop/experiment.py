@@ -480,7 +480,7 @@ def run_experiment(
 
 def _agreement(
     lake: Path,
-    gc_run: list[str],
+    gc_runs: list[str],
     base: ClosedLoopConfig,
     trajs: list[Any],
     config: ExperimentConfig,
@@ -503,14 +503,13 @@ def _agreement(
     replay = make_env(lake, base.model_copy(update={"env": "replay", "replay": base.replay.model_copy(update={"pose_source": "ground_truth"})}))  # fmt: skip
     rb = replay.backend
     assert isinstance(rb, ReplayBackend)
+    pol = make_policy("gc", gc_runs, base)  # each episode starts by resetting it
     out = []
     for i, m in enumerate(ms):
         j = rb.nearest(np.asarray(m.start_xy), m.start_yaw)
         if j is not None:  # both start where the log was, at its depth
             m = dataclasses.replace(m, start_z=float(rb.data.z[j]))
-        pol = make_policy("gc", gc_run, base)
         a = run_episode(reef, pol, m, seed=i)
-        pol = make_policy("gc", gc_run, base)
         b = run_episode(replay, pol, m, seed=i)
         k = np.asarray(rb.matches[: len(b.trace["x"])], dtype=np.int64)
         dp = np.hypot(rb.data.xy[k, 0] - np.asarray(b.trace["x"])[: len(k)],

@@ -26,6 +26,7 @@ __all__ = [
     "GoalFreePolicy",
     "direct_yaw_class",
     "load_trained_policy",
+    "reset_policy",
 ]
 
 
@@ -40,10 +41,18 @@ def direct_yaw_class(goal: np.ndarray | None, gain_per_rad: float) -> int:
     return int(max(-3, min(3, c)))
 
 
-def _reset(policy: Policy) -> None:
-    """Start a new episode of ``policy`` where it keeps state (a ``reset`` method)."""
+def reset_policy(policy: Policy, seed: int | None = None) -> None:
+    """Start a new episode of ``policy`` where it keeps state (a ``reset`` method), passing
+    ``seed`` where given and its reset takes one."""
     reset = getattr(policy, "reset", None)
-    if callable(reset):
+    if not callable(reset):
+        return
+    if seed is None:
+        reset()
+        return
+    try:
+        reset(seed)
+    except TypeError:
         reset()
 
 
@@ -68,7 +77,7 @@ class GoalFreePolicy:
         return self.policy.predict(image, None)
 
     def reset(self) -> None:
-        _reset(self.policy)
+        reset_policy(self.policy)
 
 
 class GoalClipPolicy:
@@ -91,7 +100,7 @@ class GoalClipPolicy:
         return self.policy.predict(image, goal)
 
     def reset(self) -> None:
-        _reset(self.policy)
+        reset_policy(self.policy)
 
 
 class EnsemblePolicy:
@@ -112,7 +121,7 @@ class EnsemblePolicy:
 
     def reset(self) -> None:
         for p in self.policies:
-            _reset(p)
+            reset_policy(p)
 
 
 def load_trained_policy(run_dir: str | Path, *, threads: int | None = 1, **options: Any) -> Policy:
