@@ -3,7 +3,6 @@ frames and poses a Replay needs, a log's world metadata, and the ``closed_loop``
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -13,6 +12,7 @@ import polars as pl
 
 from pipelines.closedloop.errors import MissionError, ReplayError
 from pipelines.closedloop.missions import Trajectory
+from pipelines.relabel.collisions import collision_times_ns, cut_mask, log_metadata
 from storage import Lake
 
 __all__ = [
@@ -39,15 +39,6 @@ def _pitch(qw: np.ndarray, qx: np.ndarray, qy: np.ndarray, qz: np.ndarray) -> np
     return out
 
 
-def log_metadata(lake: Lake, log_id: str) -> dict[str, Any]:
-    """A log's MCAP metadata records (``{record: {key: value}}``) as ingest stored them."""
-    df = lake.scan("logs", log_id).select("metadata_json").collect()
-    if df.height == 0 or df["metadata_json"][0] is None:
-        return {}
-    out: dict[str, Any] = json.loads(df["metadata_json"][0])
-    return out
-
-
 def _gt_at(lake: Lake, log_id: str, t_ns: np.ndarray) -> dict[str, np.ndarray] | None:
     gt = lake.scan("ground_truth", log_id).select("t_ns", "x", "y", "z", "qw", "qx", "qy", "qz")
     g = gt.collect()
@@ -57,18 +48,6 @@ def _gt_at(lake: Lake, log_id: str, t_ns: np.ndarray) -> dict[str, np.ndarray] |
     i = np.clip(np.searchsorted(tg, t_ns), 1, len(tg) - 1)
     i = np.where(np.abs(tg[i - 1] - t_ns) <= np.abs(tg[i] - t_ns), i - 1, i)
     return {c: g[c].to_numpy()[i] for c in ("x", "y", "z", "qw", "qx", "qy", "qz")}
-
-
-def collision_times_ns(lake: Lake, log_id: str, kinds: tuple[str, ...] | None = None) -> np.ndarray:
-    """Times (ns) of a simulated log's logged collisions (its ``nav2goal.run`` metadata),
-    of the given ``kinds`` only ('terrain': the reef; 'edge': the simulated world's boundary;
-    None: all); empty for other logs."""
-    rec = log_metadata(lake, log_id).get("nav2goal.run", {})
-    rows = json.loads(rec.get("collisions_json", "[]"))
-    return np.array(
-        [int(r[0]) for r in rows if kinds is None or (len(r) > 1 and r[1] in kinds)],
-        dtype=np.int64,
-    )
 
 
 def read_trajectories(
@@ -109,10 +88,7 @@ def read_trajectories(
             xy = np.column_stack([s["x"].to_numpy(), s["y"].to_numpy()])
             yaw = s["yaw"].to_numpy()
         seg = s["segment_id"].to_numpy()
-        cut = np.zeros(len(t), bool)
-        if before_ns or after_ns:
-            for tc in collision_times_ns(lake, log_id):
-                cut |= (t >= tc - before_ns) & (t <= tc + after_ns)
+        cut = cut_mask(t, collision_times_ns(lake, log_id), before_ns, after_ns)
         for sid in np.unique(seg):
             idx = np.flatnonzero((seg == sid) & ~cut)
             pieces = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)

@@ -41,6 +41,13 @@ def relabel(
     max_sigma_m: Annotated[
         float, typer.Option(help="sigma_xy (m) above which a sample gets no goal")
     ] = 1.0,
+    collision_cut: Annotated[
+        tuple[float, float],
+        typer.Option(
+            help="drop the frames BEFORE s ahead of to AFTER s past each logged "
+            "terrain collision (simulated logs), splitting their segment"
+        ),
+    ] = (0.0, 0.0),
 ) -> None:
     """Join front frames, actions and poses into samples; draw hindsight goals; split."""
     from pipelines.relabel.config import JoinConfig, RelabelConfig
@@ -60,7 +67,11 @@ def relabel(
             split_by=split_by,
             val_fraction=val_fraction,
             negative_fraction=negative_fraction,
-            join=JoinConfig(max_gap_ns=int(round(max_gap_s * 1e9)), max_sigma_xy_m=max_sigma_m),
+            join=JoinConfig(
+                max_gap_ns=int(round(max_gap_s * 1e9)),
+                max_sigma_xy_m=max_sigma_m,
+                collision_cut_s=collision_cut,
+            ),  # fmt: skip
         )
     except ValidationError as e:
         first = e.errors()[0]
@@ -71,12 +82,12 @@ def relabel(
     except (RelabelError, LakeError) as e:
         _fail(str(e))
     t = Table(title=f"relabel {s.lake}", show_header=True)
-    for c in ("log_id", "frames", "samples", "segments", "labelled", "quality_ok"):
+    for c in ("log_id", "frames", "samples", "segments", "labelled", "quality_ok", "cut"):
         t.add_column(c, justify="right" if c != "log_id" else "left")
     for r in s.reports:
         t.add_row(
             r.log_id, str(r.n_frames), str(r.n_samples), str(r.n_segments),
-            str(r.n_labelled), str(r.n_quality_ok),
+            str(r.n_labelled), str(r.n_quality_ok), str(r.dropped_collision),
         )  # fmt: skip
     console.print(t)
     for log_id, why in s.skipped:

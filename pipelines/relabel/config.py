@@ -43,6 +43,19 @@ class JoinConfig(BaseModel):
     missing_sigma_ok: bool = Field(
         default=True, description="quality_ok where the pose has no sigma (null); false to reject"
     )
+    #: (before, after) seconds: the frames from ``before`` ahead of each logged collision of
+    #: ``collision_kinds`` to ``after`` past it are dropped and their segment split there (the
+    #: simulator logs its collisions, relabel/collisions.py): the actions that flew into the
+    #: reef teach no policy, and no hindsight goal is drawn across a contact. (0, 0): keep all
+    collision_cut_s: tuple[float, float] = Field(default=(0.0, 0.0))
+    collision_kinds: tuple[str, ...] = Field(default=("terrain",), min_length=1)
+
+    @field_validator("collision_cut_s")
+    @classmethod
+    def _cut_non_negative(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if min(v) < 0:
+            raise ValueError("collision_cut_s must be two non-negative seconds (before, after)")
+        return v
 
 
 class RelabelConfig(BaseModel):

@@ -11,6 +11,7 @@ from typing import Any
 
 import polars as pl
 
+from pipelines.relabel.collisions import collision_times_ns
 from pipelines.relabel.config import RelabelConfig
 from pipelines.relabel.errors import RelabelError
 from pipelines.relabel.labels import read_labels
@@ -111,7 +112,12 @@ def run_relabel(lake_root: str | Path, *, config: RelabelConfig) -> RelabelSumma
             skipped.append((log_id, f"no poses of kind {config.join.pose_kind!r}"))
             continue
         log_labels = labels.filter(pl.col("log_id") == log_id) if labels is not None else None
-        s, rep = build_samples(log_id, frames, actions, poses, config.join, log_labels)
+        coll = (
+            collision_times_ns(lake, log_id, config.join.collision_kinds)
+            if max(config.join.collision_cut_s) > 0
+            else None
+        )
+        s, rep = build_samples(log_id, frames, actions, poses, config.join, log_labels, coll)
         reports.append(rep)
         sampler = GoalSampler(
             s,

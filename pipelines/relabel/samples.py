@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import polars as pl
 
+from pipelines.relabel.collisions import cut_mask
 from pipelines.relabel.config import JoinConfig
 from pipelines.relabel.errors import LabelFileError
 
@@ -33,6 +34,7 @@ class SampleReport:
     dropped_no_action: int
     dropped_no_pose: int
     n_segments: int
+    dropped_collision: int
     n_labelled: int
     labels_unmatched: int
     n_quality_ok: int
@@ -120,6 +122,7 @@ def build_samples(
     poses: pl.DataFrame,
     config: JoinConfig,
     labels: pl.DataFrame | None = None,
+    collisions_ns: np.ndarray | None = None,
 ) -> tuple[pl.DataFrame, SampleReport]:
     """One row per front frame of ``log_id`` with its action and pose (the ``samples`` rows).
 
@@ -128,7 +131,9 @@ def build_samples(
     the configured kind; ``labels`` (optional, this log's rows): ``frame_idx`` or ``t_ns``
     with ``yaw_class, pitch_class``, overriding the logged action (``label_source`` =
     'label'). Frames with neither action nor label within tolerance, or with no finite pose
-    within tolerance, are dropped. Output sorted by ``t_ns``.
+    within tolerance, are dropped. ``collisions_ns``: the log's logged collision times; with
+    ``config.collision_cut_s`` the frames around each are dropped and their segment split
+    there. Output sorted by ``t_ns``.
     """
     fr = frames.select(pl.col("t_ns").cast(pl.Int64), pl.col("frame_idx").cast(pl.Int64))
     fr = fr.sort("t_ns").unique("t_ns", keep="first", maintain_order=True)
@@ -160,11 +165,20 @@ def build_samples(
     n_no_pose = df.filter(has_action & ~finite).height
     action_times = np.concatenate([act["t_ns"].to_numpy(), df.filter(labelled)["t_ns"].to_numpy()])
     df = df.filter(has_action & finite)
+    before_ns, after_ns = (int(round(v * 1e9)) for v in config.collision_cut_s)
+    coll = np.asarray(collisions_ns if collisions_ns is not None else [], dtype=np.int64)
+    cut = cut_mask(df["t_ns"].to_numpy(), coll, before_ns, after_ns)
+    n_cut = int(cut.sum())
+    df = df.filter(pl.Series(~cut))
 
     t = df["t_ns"].to_numpy()
     brk = segment_breaks(
         t, [fr["t_ns"].to_numpy(), action_times, ps["t_ns"].to_numpy()], config.max_gap_ns
     )
+    if n_cut and len(t):  # a cut stretch between two samples ends the segment
+        starts = np.sort(coll - before_ns)
+        crossed = np.searchsorted(starts, t, side="right")
+        brk[1:] |= np.diff(crossed) != 0
     seg = np.cumsum(brk, dtype=np.int64) - 1
     first = np.flatnonzero(brk)
     step = np.arange(len(t), dtype=np.int64) - (first[seg] if len(t) else 0)
@@ -191,6 +205,7 @@ def build_samples(
         dropped_no_action=n_no_action,
         dropped_no_pose=n_no_pose,
         n_segments=int(len(first)),
+        dropped_collision=n_cut,
         n_labelled=int(out.filter(pl.col("label_source") == "label").height),
         labels_unmatched=unmatched,
         n_quality_ok=int(out["quality_ok"].sum()),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from pipelines.cli import app
-from pipelines.relabel import GoalSampler, RelabelConfig, RelabelError, run_relabel
+from pipelines.relabel import GoalSampler, JoinConfig, RelabelConfig, RelabelError, run_relabel
 from pipelines.relabel.goals import body_frame_goal
 from storage import Lake
 from tests.relabel.conftest import SynthLog, write_log
@@ -212,3 +213,46 @@ def test_cli(lake_factory: Factory, tmp_path: Path) -> None:
         assert r.exit_code == 1, r.output
         assert msg in r.output and "Traceback" not in r.output
         assert len(r.output.strip().splitlines()) <= 2
+
+
+def _log_row(lake: Lake, log_id: str, collisions: list[tuple[int, str]]) -> None:
+    """The ``logs`` row ingest writes, with the simulator's logged collisions."""
+    run = {"collisions_json": json.dumps([[t, kind, 0.0, 0.0, -2.0] for t, kind in collisions])}
+    lake.write_partition("logs", log_id, {
+        "log_id": [log_id], "source_uri": ["test"], "sha256": ["0"], "bytes": [0],
+        "start_ns": [0], "end_ns": [0], "n_messages": [0], "topics": [[]], "status": ["ok"],
+        "warnings": [[]], "pipeline_version": ["test"], "ingested_at": [None],
+        "metadata_json": [json.dumps({"nav2goal.run": run})],
+    })  # fmt: skip
+
+
+def test_collision_cut_reads_the_logged_collisions(lake_factory: Factory) -> None:
+    lake, (a, b) = lake_factory(n_logs=2, n=120)
+    _log_row(lake, a.log_id, [(int(a.t_ns[60]), "terrain"), (int(a.t_ns[20]), "edge")])
+    cut = RelabelConfig(tau=12, seed=1, join=JoinConfig(collision_cut_s=(1.05, 0.55)))
+    s = run_relabel(lake.root, config=cut)
+    by_log = {r.log_id: r for r in s.reports}
+    assert by_log[a.log_id].dropped_collision == 6 + 1 + 3  # terrain only, by default (6 Hz)
+    assert by_log[b.log_id].dropped_collision == 0  # no logs row: nothing logged, nothing cut
+    t = lake.read("samples", a.log_id)["t_ns"].to_numpy()
+    assert not np.any((t >= a.t_ns[54]) & (t <= a.t_ns[63])) and by_log[a.log_id].n_segments == 2
+    # no goal is drawn across the cut: each goal lies in its sample's segment
+    g = lake.read("goals", a.log_id).join(
+        lake.read("samples", a.log_id).select("t_ns", "segment_id"), on="t_ns"
+    )
+    assert g.height > 0 and set(g["segment_id"].unique().to_list()) == {0, 1}
+    seg_end = lake.read("samples", a.log_id).group_by("segment_id").agg(pl.col("t_ns").max())
+    lim = dict(seg_end.iter_rows())
+    assert all(tg <= lim[sid] for tg, sid in g.select("goal_t_ns", "segment_id").iter_rows())
+    both = cut.model_copy(
+        update={
+            "join": JoinConfig(collision_cut_s=(1.05, 0.55), collision_kinds=("terrain", "edge"))
+        }
+    )
+    s2 = run_relabel(lake.root, config=both)
+    assert {r.log_id: r.dropped_collision for r in s2.reports}[a.log_id] == 2 * 10
+    runner = CliRunner()
+    r = runner.invoke(app, ["relabel", "--lake", str(lake.root), "--tau", "6", "--seed", "2",
+                            "--collision-cut", "1.05", "0.55"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert lake.read("samples", a.log_id).height == 120 - 10

@@ -176,3 +176,31 @@ def test_sigma_gate(lake_factory: Callable[..., tuple[Lake, list[SynthLog]]]) ->
     assert rep.n_quality_ok == 70 and rep.n_segments == 1
     s, _ = build_samples(log.log_id, fr, act, ps, JoinConfig(max_sigma_xy_m=5.0))
     assert s["quality_ok"].all()
+
+
+def test_collision_cut_drops_the_frames_around_each_collision_and_splits_the_segment(
+    lake_factory: Callable[..., tuple[Lake, list[SynthLog]]],
+) -> None:
+    lake, (log,) = lake_factory(n_logs=1, n=200)
+    fr, act, ps = _inputs(lake, log.log_id)
+    coll = np.array([log.t_ns[100], log.t_ns[195]], dtype=np.int64)
+    whole, rep0 = build_samples(log.log_id, fr, act, ps, JoinConfig(), None, coll)
+    assert rep0.dropped_collision == 0 and rep0.n_segments == 1  # (0, 0): collisions ignored
+    cfg = JoinConfig(collision_cut_s=(2.05, 1.05))
+    s, rep = build_samples(log.log_id, fr, act, ps, cfg, None, coll)
+    t = s["t_ns"].to_numpy()
+    for tc in coll:
+        assert not np.any((t >= tc - 2_050_000_000) & (t <= tc + 1_050_000_000))
+    # 2.05 s before and 1.05 s after at 6 Hz: 12 + 1 + 6 frames around the first, 12 + 1 +
+    # the 4 left of the log around the second
+    assert rep.dropped_collision == 19 + 17 == whole.height - s.height
+    starts = s.filter(pl.col("step") == 0)["t_ns"].to_list()
+    assert starts == [log.t_ns[0], log.t_ns[107]] and rep.n_segments == 2
+    assert (
+        s.group_by("segment_id").agg((pl.col("step").max() + 1 == pl.len()).alias("ok"))["ok"]
+    ).all()
+    # the kept rows are the uncut rows, unchanged
+    kept = whole.filter(pl.col("t_ns").is_in(list(t))).drop("segment_id", "step")
+    assert kept.equals(s.drop("segment_id", "step"))
+    with pytest.raises(ValueError, match="non-negative"):
+        JoinConfig(collision_cut_s=(-1.0, 0.0))
