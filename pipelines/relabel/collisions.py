@@ -9,12 +9,13 @@ The simulator writes each run's collisions into its ``nav2goal.run`` MCAP metada
 from __future__ import annotations
 
 import json
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from storage import Lake
+if TYPE_CHECKING:
+    from storage import Lake
 
 __all__ = ["collision_times_ns", "cut_mask", "log_metadata"]
 
