@@ -95,6 +95,9 @@ class ExperimentConfig(BaseModel):
     #: spliced missions leave out the logged stretches this many seconds before and after
     #: each logged collision (MissionConfig.collision_cut_s)
     collision_cut_s: tuple[float, float] = (0.0, 0.0)
+    #: phase 2's lakes (the gc's training data) are relabelled leaving out the samples this
+    #: many seconds before and after each logged terrain collision (JoinConfig.collision_cut_s)
+    phase2_collision_cut_s: tuple[float, float] = (0.0, 0.0)
 
     @classmethod
     def quick(cls, seed: int = 0) -> ExperimentConfig:
@@ -223,6 +226,7 @@ def _stages() -> dict[str, Any]:
     return {
         "ingest_log": ingest.ingest_log, "run_odometry": odom.run_odometry,
         "run_relabel": relabel_flow.run_relabel, "RelabelConfig": relabel_cfg.RelabelConfig,
+        "JoinConfig": relabel_cfg.JoinConfig,
         "run_train": train_run.run_train, "preset": train_cfg.preset, "sim": sim,
     }  # fmt: skip
 
@@ -238,11 +242,18 @@ def _call(stage: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         raise ExperimentError(f"{stage} failed: {type(e).__name__}: {first}") from e
 
 
-def _process(st: dict[str, Any], logs: list[Path], lake: Path, cfg: ExperimentConfig) -> None:
+def _process(
+    st: dict[str, Any],
+    logs: list[Path],
+    lake: Path,
+    cfg: ExperimentConfig,
+    collision_cut_s: tuple[float, float] = (0.0, 0.0),
+) -> None:
     for p in logs:
         _call(f"ingest of {p}", st["ingest_log"], p, lake)
     _call(f"odometry on {lake}", st["run_odometry"], lake)
-    rc = st["RelabelConfig"](tau=cfg.tau, seed=cfg.seed, split_by="log")
+    join = st["JoinConfig"](collision_cut_s=collision_cut_s)
+    rc = st["RelabelConfig"](tau=cfg.tau, seed=cfg.seed, split_by="log", join=join)
     _call(f"relabel of {lake}", st["run_relabel"], lake, config=rc)
 
 
@@ -347,8 +358,8 @@ def run_experiment(
             world=world,
         )  # fmt: skip
         t_sim = time.perf_counter() - t0
-        _process(st, explore_logs, lake, config)
-        _process(st, plain_logs, out / "lake_bc_plain", config)
+        _process(st, explore_logs, lake, config, config.phase2_collision_cut_s)
+        _process(st, plain_logs, out / "lake_bc_plain", config, config.phase2_collision_cut_s)
         return {"seconds": {"simulate": t_sim, "process": time.perf_counter() - t0 - t_sim}}
 
     p2 = _cached(out, "phase2", key, phase2, log)

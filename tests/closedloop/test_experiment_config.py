@@ -21,6 +21,8 @@ def test_scales_and_phase_key() -> None:
     assert ev.phase_key() == med.phase_key()
     # ... the data's and training's do
     assert med.model_copy(update={"explore_minutes": 1.0}).phase_key() != med.phase_key()
+    cut = med.model_copy(update={"phase2_collision_cut_s": (6.0, 2.0)})  # phase 2's samples
+    assert cut.phase_key() != med.phase_key() and cut.gc_key() != med.gc_key()
     assert ExperimentConfig.scale("medium", seed=3).phase_key() != med.phase_key()
     with pytest.raises(ConfigError, match="scale"):
         ExperimentConfig.scale("huge")
