@@ -470,6 +470,7 @@ def run_experiment(
     doc = {
         "config": config.model_dump(mode="json"),
         "runs": {"bc": bc["run_dir"], "gc": gc["run_dir"], "gc_members": gc_runs},
+        "lineage": {"bc": _lineage(bc["run_dir"]), "gc_members": [_lineage(r) for r in gc_runs]},
         "bc_val": {"yaw": bc["val_yaw"], "pitch": bc["val_pitch"]},
         "gc_val": {"yaw": gc["val_yaw"], "pitch": gc["val_pitch"]},
         "gc_members_val": [{"yaw": m["val_yaw"], "pitch": m["val_pitch"]} for m in members],
@@ -487,6 +488,18 @@ def run_experiment(
         lake, out, {"bc": bc["run_dir"], "gc": gc["run_dir"]}, aggregates, comparison,
         diversity, agreement, report, figs, secs,
     )  # fmt: skip
+
+
+def _lineage(run_dir: str | Path) -> dict[str, Any]:
+    """What a training run read and made (its ``run.json``): the data's and the weights'
+    SHA-256 and the code version, so that two builds of the same seed can be compared stage by
+    stage (frames, samples, splits)."""
+    f = Path(run_dir) / "run.json"
+    if not f.exists():
+        return {}
+    run = json.loads(f.read_text())
+    keys = ("data_hash", "table_hashes", "weights_sha256", "code_version", "split_id")
+    return {k: run[k] for k in keys if k in run}
 
 
 def _agreement(

@@ -32,6 +32,9 @@ def test_quick_experiment_reports_every_phase_and_reruns_from_its_caches(tmp_pat
     assert rr["n"] == n and rr["lo"] <= rr["hi"]
     assert math.isnan(rr["value"]) if n == 0 else rr["lo"] <= rr["value"] <= rr["hi"]
     assert len(doc["agreement"]) == cfg.agreement_trials
+    lin = doc["lineage"]  # what each training read and made, to compare two builds
+    assert len(lin["bc"]["weights_sha256"]) == 64 and set(lin["bc"]["table_hashes"]) >= {"samples"}
+    assert lin["gc_members"][0]["data_hash"] != lin["bc"]["data_hash"]
     assert all(p.exists() and p.stat().st_size > 0 for p in s.plots)
     md = (out / "experiment.md").read_text()
     assert "Terrain collision rate, exploration / plain BC" in md and "Replay vs Reef" in md
