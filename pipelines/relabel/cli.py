@@ -71,7 +71,7 @@ def relabel(
                 max_gap_ns=int(round(max_gap_s * 1e9)),
                 max_sigma_xy_m=max_sigma_m,
                 collision_cut_s=collision_cut,
-            ),  # fmt: skip
+            ),
         )
     except ValidationError as e:
         first = e.errors()[0]

@@ -169,16 +169,14 @@ def build_samples(
     coll = np.asarray(collisions_ns if collisions_ns is not None else [], dtype=np.int64)
     cut = cut_mask(df["t_ns"].to_numpy(), coll, before_ns, after_ns)
     n_cut = int(cut.sum())
+    kept = np.flatnonzero(~cut)  # row positions before the cut
     df = df.filter(pl.Series(~cut))
 
     t = df["t_ns"].to_numpy()
     brk = segment_breaks(
         t, [fr["t_ns"].to_numpy(), action_times, ps["t_ns"].to_numpy()], config.max_gap_ns
     )
-    if n_cut and len(t):  # a cut stretch between two samples ends the segment
-        starts = np.sort(coll - before_ns)
-        crossed = np.searchsorted(starts, t, side="right")
-        brk[1:] |= np.diff(crossed) != 0
+    brk[1:] |= np.diff(kept) > 1  # a dropped stretch between two samples ends the segment
     seg = np.cumsum(brk, dtype=np.int64) - 1
     first = np.flatnonzero(brk)
     step = np.arange(len(t), dtype=np.int64) - (first[seg] if len(t) else 0)
