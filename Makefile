@@ -7,16 +7,20 @@ BIN := $(VENV)/bin
 TORCH ?= torch==2.13.0
 STAMP := $(VENV)/.installed
 
-.PHONY: setup chromium demo test test-fast lint bench clean
+.PHONY: setup constraints chromium demo test test-fast lint bench clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q "$(TORCH)"
-	$(BIN)/python -m pip install -q -e ".[dev]"
+	$(BIN)/python -m pip install -q -c constraints.txt -e ".[dev]"
 	touch $(STAMP)
 
 setup: $(STAMP)
+
+# Pin constraints.txt to what .venv has now (after changing a dependency in pyproject.toml).
+constraints: $(STAMP)
+	$(BIN)/python tools/pin_constraints.py >/dev/null
 
 # The report test renders the HTML report in headless Chromium (Debian's package). Installed
 # once, where it is missing and we may (root with apt-get); elsewhere that one test is skipped.
@@ -35,8 +39,8 @@ test-fast: setup
 	$(BIN)/python -m pytest -n 2 -m "not slow"
 
 lint: setup
-	$(BIN)/ruff check pipelines storage tests bench
-	$(BIN)/ruff format --check pipelines storage tests bench
+	$(BIN)/ruff check pipelines storage tests bench tools
+	$(BIN)/ruff format --check pipelines storage tests bench tools
 	$(BIN)/mypy
 
 bench: setup

@@ -1,4 +1,4 @@
-"""``nav2goal closed-loop``, ``nav2goal explore-logs`` and ``nav2goal experiment paper``."""
+"""``nav2goal closed-loop``, ``nav2goal explore-logs`` and ``nav2goal experiment paper|compare``."""
 
 from __future__ import annotations
 
@@ -165,6 +165,33 @@ def experiment_paper(
     for k, v in s.comparison.items():
         console.print(f"{k}: {v['value']:.3g} [{v['lo']:.3g}, {v['hi']:.3g}]")
     console.print(f"report {s.report}; plots {', '.join(str(p) for p in s.plots)}")
+
+
+@experiment_app.command("compare")
+def experiment_compare(
+    a: Annotated[Path, typer.Argument(help="a build's report.json (or its out folder)")],
+    b: Annotated[Path, typer.Argument(help="another build's report.json (or its out folder)")],
+) -> None:
+    """Line up two builds of an experiment: the environment, each training's tables, weights
+    and code, and the headline figures; names the first item where they part."""
+    from pipelines.closedloop.lineage import compare_reports, read_report
+
+    try:
+        rows = compare_reports(read_report(a), read_report(b))
+    except _errors() as e:
+        _fail(str(e))
+    t = Table(title=f"{a} vs {b}")
+    for c in ("item", "A", "B", ""):
+        t.add_column(c)
+    for r in rows:
+        style = None if r.same else "bold red"
+        t.add_row(r.item, r.a, r.b, "same" if r.same else "differs", style=style)
+    console.print(t)
+    first = next((r for r in rows if not r.same), None)
+    if first is None:
+        console.print("the two builds agree on every recorded item")
+    else:
+        console.print(f"first difference: {first.item}")
 
 
 def register(app: typer.Typer) -> None:

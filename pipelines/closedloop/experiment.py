@@ -42,7 +42,7 @@ from pipelines.closedloop.missions import splice_missions, wrap_angle
 from pipelines.closedloop.replay import ReplayBackend
 from pipelines.closedloop.stats import rate_ratio
 from pipelines.configs import deep_merge
-from pipelines.version import code_version
+from pipelines.version import code_version, environment
 
 __all__ = ["SCALES", "ExperimentConfig", "ExperimentSummary", "run_experiment"]
 
@@ -477,7 +477,7 @@ def run_experiment(
         "phase_seconds": {"phase1": bc["seconds"], "phase2": p2["seconds"]},
         "aggregates": aggregates, "comparison_gc_vs_direct": comparison,
         "diversity": diversity, "collision_rate_ratio": coll_ratio.as_dict(),
-        "agreement": agreement, "seconds": secs,
+        "agreement": agreement, "seconds": secs, "environment": environment(),
         "eval_ids": {k: v.eval_id for k, v in res.items()},
     }  # fmt: skip
     report.write_text(json.dumps(doc, indent=1, sort_keys=True, default=float))
@@ -492,13 +492,20 @@ def run_experiment(
 
 def _lineage(run_dir: str | Path) -> dict[str, Any]:
     """What a training run read and made (its ``run.json``): the data's and the weights'
-    SHA-256 and the code version, so that two builds of the same seed can be compared stage by
-    stage (frames, samples, splits)."""
+    SHA-256, the code version and the numeric environment, so that two builds of the same seed
+    can be compared stage by stage (frames, samples, splits)."""
     f = Path(run_dir) / "run.json"
     if not f.exists():
         return {}
     run = json.loads(f.read_text())
-    keys = ("data_hash", "table_hashes", "weights_sha256", "code_version", "split_id")
+    keys = (
+        "data_hash",
+        "table_hashes",
+        "weights_sha256",
+        "code_version",
+        "split_id",
+        "environment",
+    )
     return {k: run[k] for k in keys if k in run}
 
 

@@ -41,7 +41,7 @@ from pipelines.train.loss import class_weights, policy_loss
 from pipelines.train.metrics import accuracy
 from pipelines.train.model import N_CLASSES, PolicyNet, build_model
 from pipelines.train.selection import best_index, metric_value, should_stop
-from pipelines.version import PIPELINE_VERSION, code_version
+from pipelines.version import PIPELINE_VERSION, code_version, environment
 
 __all__ = [
     "TrainSummary",
@@ -418,6 +418,7 @@ def _train(
             "split_source": data.split_source, "code_version": code_version("train"), "seed": seed,
             "world_size": world, "weights_sha256": _sha256(weights), "selected_epoch": selected,
             "select": o.select, "epochs_run": len(history), "stopped_early": stopped,
+            "environment": environment(),
         }  # fmt: skip
         (rd / "run.json").write_text(json.dumps(info, indent=1, sort_keys=True))
         from pipelines.train.plots import plot_evaluation, plot_history

@@ -35,6 +35,7 @@ def test_quick_experiment_reports_every_phase_and_reruns_from_its_caches(tmp_pat
     lin = doc["lineage"]  # what each training read and made, to compare two builds
     assert len(lin["bc"]["weights_sha256"]) == 64 and set(lin["bc"]["table_hashes"]) >= {"samples"}
     assert lin["gc_members"][0]["data_hash"] != lin["bc"]["data_hash"]
+    assert lin["bc"]["environment"] == doc["environment"]  # one process: one environment
     assert all(p.exists() and p.stat().st_size > 0 for p in s.plots)
     md = (out / "experiment.md").read_text()
     assert "Terrain collision rate, exploration / plain BC" in md and "Replay vs Reef" in md

@@ -71,6 +71,11 @@ def test_run_records_lineage_and_learns(bc_lake: Path, bc_run: Path) -> None:
     info = json.loads((bc_run / "run.json").read_text())
     assert row["data_hash"] == info["data_hash"] and row["seed"] == 0
     assert row["code_version"] and row["config_hash"] and row["kind"] == "train-bc"
+    # what besides the code decides the weights bit for bit: package versions, the CPU's kernels
+    env = info["environment"]
+    assert env["packages"]["torch"] == torch.__version__ and env["packages"]["numpy"]
+    assert env["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert env["cpu"]["model"] and env["python"].count(".") == 2
     assert TrainConfig.model_validate_json(row["config_json"]) == TINY
     m = json.loads(row["metrics"])
     assert set(m["yaw"]) >= {"accuracy", "ece", "confusion"} and "timing" in m
