@@ -5,7 +5,8 @@ smoothed, relabelled (a lake of their own) and a behaviour-cloning policy is tra
 Phase 2: the BC policy swims with uncertainty-guided exploration (the main lake) and, for
 contrast, without (a lake of its own); both are ingested, smoothed and relabelled, and their
 diversity and collisions compared. Phase 3: the goal-conditioned policy is trained on the
-exploration data and evaluated in Reef against ``direct`` on the same random start/goal pairs
+exploration data (with ``gc_with_expert``, on phase 1's expert logs too, in a lake of their
+own) and evaluated in Reef against ``direct`` on the same random start/goal pairs
 (paired), on spliced waypoint missions, and Replay is checked against Reef. Figures as PNG and
 a JSON report go to ``out_dir``.
 """
@@ -17,6 +18,7 @@ import functools
 import hashlib
 import importlib
 import json
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -50,7 +52,7 @@ __all__ = ["SCALES", "ExperimentConfig", "ExperimentSummary", "run_experiment"]
 _EVAL_FIELDS = frozenset(
     {"trials", "mission_trials", "n_waypoints", "goal_range_m", "spacing_m",
      "agreement_trials", "episode", "gc_goal_clip_m", "gc_tau", "gc_train_overrides",
-     "collision_cut_s", "gc_members"}
+     "collision_cut_s", "gc_members", "gc_with_expert"}
 )  # fmt: skip
 #: the code (stage packages, files) that makes the phases' data and policies
 _PHASE_CODE = ("sim", "ingest", "odometry", "relabel", "train", "policy.py",
@@ -81,6 +83,9 @@ class ExperimentConfig(BaseModel):
     #: gc trainings, seeded ``seed + 100 i``, whose distributions the evaluated gc averages
     #: (``EnsemblePolicy``); 1: one network
     gc_members: int = Field(1, ge=1)
+    #: gc learns from phase 1's expert logs as well as phase 2's (hindsight goals on both;
+    #: ``OUT/lake_gc``, the exploration lake itself unchanged); False: phase 2 alone, the paper
+    gc_with_expert: bool = False
     trials: int = Field(30, ge=1)
     mission_trials: int = Field(10, ge=1)
     n_waypoints: int = Field(10, ge=1)
@@ -181,6 +186,8 @@ class ExperimentConfig(BaseModel):
             over = json.dumps(self.gc_train_overrides, sort_keys=True)
             blob = f"{self.phase_key()}|gc_tau={self.gc_tau}|{over}".encode()
             key = hashlib.sha256(blob).hexdigest()[:16]
+        if self.gc_with_expert:
+            key = hashlib.sha256(f"{key}|with_expert".encode()).hexdigest()[:16]
         if member == 0:
             return key
         return hashlib.sha256(f"{key}|member={member}".encode()).hexdigest()[:16]
@@ -376,10 +383,27 @@ def run_experiment(
     log(f"phase 2: {p2['seconds']}, diversity {json.dumps(diversity)}")
 
     # ---- phase 3: goal-conditioned policy, closed-loop evaluation
+    gc_lake = lake
+    if config.gc_with_expert:
+        gc_lake = out / "lake_gc"
+
+        def build_gc_lake() -> dict[str, Any]:
+            t0 = time.perf_counter()
+            shutil.rmtree(gc_lake, ignore_errors=True)  # built by other phases' logs: not mixed in
+            logs = [
+                p for d in ("expert", "explore") for p in sorted((out / "logs" / d).glob("*.mcap"))
+            ]
+            _process(st, logs, gc_lake, config, config.phase2_collision_cut_s)
+            return {"logs": len(logs), "seconds": time.perf_counter() - t0}
+
+        built = _cached(out, "gc_lake", key, build_gc_lake, log)
+        secs["gc_lake"] = float(built["seconds"])
+        log(f"phase 3: gc lake {gc_lake} of {built['logs']} expert and exploration logs")
+
     def train_gc(member: int) -> dict[str, Any]:
         t0 = time.perf_counter()
         cfg = train_cfg("gc", config.gc_seed(member), data={"tau": config.gc_tau or config.tau})
-        gc = _call("gc training", st["run_train"], lake, out_dir=out / "runs", config=cfg)
+        gc = _call("gc training", st["run_train"], gc_lake, out_dir=out / "runs", config=cfg)
         return {"run_dir": str(gc.run_dir), "run_id": gc.run_id, "val_yaw": gc.val_acc_yaw,
                 "val_pitch": gc.val_acc_pitch, "seconds": time.perf_counter() - t0}  # fmt: skip
 

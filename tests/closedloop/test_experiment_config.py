@@ -41,6 +41,11 @@ def test_gc_key_follows_gc_training_only() -> None:
     assert ens.phase_key() == med.phase_key() and ens.gc_key(0) == med.gc_key()
     keys = {ens.gc_key(i) for i in range(3)} | {plain.gc_key(1)}
     assert len(keys) == 4 and [ens.gc_seed(i) for i in range(3)] == [0, 100, 200]
+    # the expert's logs in the gc's data: same phases, another gc (every member)
+    mix = med.model_copy(update={"gc_with_expert": True})
+    assert mix.phase_key() == med.phase_key() and mix.gc_key() != med.gc_key()
+    assert mix.gc_key(1) not in {med.gc_key(1), mix.gc_key()}
+    assert not ExperimentConfig.scale("large").gc_with_expert  # the paper: phase 2 alone
 
 
 def test_phase_key_follows_the_code_that_makes_the_data(monkeypatch: pytest.MonkeyPatch) -> None:

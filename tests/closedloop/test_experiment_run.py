@@ -59,3 +59,18 @@ def test_quick_experiment_reports_every_phase_and_reruns_from_its_caches(tmp_pat
     assert len(members) == 2 and members[0] == s.runs["gc"] and Path(members[1]).is_dir()
     gc_ids = set(Lake(lake).read("closed_loop").filter(pl.col("policy") == "gc")["run_id"])
     assert "+".join(Path(m).name for m in members) in gc_ids
+
+    # gc learning from the expert's logs too: phases 1 and 2 reused, a lake of both sets of logs
+    mix: list[str] = []
+    s4 = run_experiment(lake, out_dir=out, config=cfg.model_copy(update={"gc_with_expert": True}),
+                        log=mix.append)  # fmt: skip
+    assert sum("reusing" in m for m in mix) == 2
+    both = Lake(out / "lake_gc").read("logs")["log_id"].to_list()
+    expert = Lake(out / "lake_expert").read("logs")["log_id"].to_list()
+    explore = Lake(lake).read("logs")["log_id"].to_list()
+    assert (
+        sorted(both) == sorted(expert + explore) and len(both) == cfg.expert_logs + cfg.explore_logs
+    )
+    lin4 = json.loads(s4.report.read_text())["lineage"]["gc_members"][0]
+    assert lin4["data_hash"] != lin["gc_members"][0]["data_hash"]
+    assert s4.runs["gc"] != s.runs["gc"] and Path(s4.runs["gc"]).parent == out / "runs"
