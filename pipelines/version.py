@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import functools
 import hashlib
 import os
@@ -56,12 +57,17 @@ def _cpu() -> dict[str, Any]:
     return {"model": model, "flags": [f for f in _CPU_FLAGS if f in flags]}
 
 
-@functools.cache
 def environment() -> dict[str, Any]:
     """What besides the code decides a stage's floating-point results: Python, the numeric
     packages' versions, the CPU (model, its vector extensions, the kernels torch dispatches to)
     and the variables that select kernels. Two builds of one seed agree bit for bit only where
-    this agrees too (docs/experiment.md), so runs record it beside :func:`code_version`."""
+    this agrees too (docs/experiment.md), so runs record it beside :func:`code_version`.
+    Read once per process; each call returns its own copy."""
+    return copy.deepcopy(_environment())
+
+
+@functools.cache
+def _environment() -> dict[str, Any]:
     versions: dict[str, str | None] = {}
     for name in _NUMERIC_PACKAGES:
         try:
