@@ -46,6 +46,9 @@ class CollectConfig(BaseModel):
     world: str = "calm"
     explore: bool = True
     exploration: ExplorationConfig = ExplorationConfig(draw="branch")
+    #: closer than this to the world's edge (m) the simulator's fence steers back to the centre
+    #: (``SimConfig.fence_margin_m``; logged as source 'expert'); None: no fence, the paper
+    fence_margin_m: float | None = Field(None, gt=0.0)
     mc_samples: int | None = Field(None, ge=1)
     torch_threads: int | None = Field(1, ge=1, description="torch threads of the policy")
 
@@ -69,10 +72,14 @@ def exploring_policy(
     return ExploringPolicy(base, exploration or ExplorationConfig(draw="branch"), control_hz)
 
 
-def set_action_sources(path: str | Path, sources: list[str]) -> int:
+def set_action_sources(
+    path: str | Path, sources: list[str], keep: tuple[str, ...] = ("expert",)
+) -> int:
     """Rewrite the ``/cmd/action`` messages of MCAP log ``path`` (in file order) with
     ``sources`` (one per message; the source is the message's last CDR field), every other
-    record copied as is; returns how many changed. Deterministic: same input, same bytes."""
+    record copied as is; a message whose source is in ``keep`` stays as logged (the steps the
+    simulator's fence steered, ``SimConfig.fence_margin_m``). Returns how many changed.
+    Deterministic: same input, same bytes."""
     from mcap.reader import make_reader
     from mcap.writer import CompressionType, Writer
 
@@ -102,7 +109,7 @@ def set_action_sources(path: str | Path, sources: list[str]) -> int:
             if ch.topic == ACTION_TOPIC:
                 if k >= len(sources):
                     raise PolicyError(f"{p}: more {ACTION_TOPIC} messages than {len(sources)}")
-                data, did = _with_source(data, sources[k], p)
+                data, did = _with_source(data, sources[k], p, keep)
                 changed += did
                 k += 1
             w.add_message(chans[ch.id], msg.log_time, data, msg.publish_time, msg.sequence)
@@ -118,12 +125,15 @@ def set_action_sources(path: str | Path, sources: list[str]) -> int:
     return changed
 
 
-def _with_source(data: bytes, source: str, path: Path) -> tuple[bytes, int]:
-    """CDR bytes with the trailing string field replaced by ``source``."""
+def _with_source(
+    data: bytes, source: str, path: Path, keep: tuple[str, ...] = ()
+) -> tuple[bytes, int]:
+    """CDR bytes with the trailing string field replaced by ``source`` (unless it is one of
+    ``keep``)."""
     for old in ("policy", "exploration", "expert", "label"):
         tail = struct.pack("<I", len(old) + 1) + old.encode() + b"\0"
         if data.endswith(tail):
-            if old == source:
+            if old == source or old in keep:
                 return data, 0
             new = struct.pack("<I", len(source) + 1) + source.encode() + b"\0"
             return data[: -len(tail)] + new, 1
@@ -144,6 +154,10 @@ def simulate_exploration_logs(
         sim = importlib.import_module("pipelines.sim")
     except ImportError as e:
         raise SimulatorUnavailableError(f"pipelines.sim is not available: {e}") from None
+    if config.fence_margin_m is not None:
+        sim_config = (sim_config or sim.SimConfig()).model_copy(
+            update={"fence_margin_m": config.fence_margin_m}
+        )
     hz = float(sim_config.control_hz) if sim_config is not None else 6.0
     if isinstance(policy_run, ExploringPolicy):  # already wrapped: drive it as it is
         policy: Policy = policy_run

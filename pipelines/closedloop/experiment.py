@@ -57,6 +57,13 @@ _EVAL_FIELDS = frozenset(
 #: the code (stage packages, files) that makes the phases' data and policies
 _PHASE_CODE = ("sim", "ingest", "odometry", "relabel", "train", "policy.py",
                "closedloop/collect.py", "closedloop/exploration.py")  # fmt: skip
+#: the fields and code phase 1 (expert logs, bc) depends on: a change of phase 2 alone (its
+#: logs, exploration, fence) keeps the bc
+_PHASE1_FIELDS = frozenset(
+    {"seed", "world", "camera_wh", "expert_logs", "expert_minutes", "train_preset",
+     "train_overrides", "tau"}
+)  # fmt: skip
+_PHASE1_CODE = ("sim", "ingest", "odometry", "relabel", "train", "policy.py")
 
 
 class ExperimentConfig(BaseModel):
@@ -72,6 +79,9 @@ class ExperimentConfig(BaseModel):
     explore_logs: int = Field(10, ge=2)
     explore_minutes: float = Field(5.0, gt=0)
     plain_logs: int | None = Field(None, ge=1, description="BC logs without exploration")
+    #: phase 2's runs (exploration and plain bc) turn back closer than this to the world's
+    #: edge (m; the expert's rule, ``CollectConfig.fence_margin_m``); None: no fence, the paper
+    explore_fence_m: float | None = Field(None, gt=0.0)
     train_preset: str = "demo"
     #: nested overrides of the training preset, e.g. {"data": {"image_height": 48}}
     train_overrides: dict[str, Any] = Field(default_factory=dict)
@@ -170,11 +180,18 @@ class ExperimentConfig(BaseModel):
         return SCALES[name](seed)
 
     def phase_key(self) -> str:
-        """Hash of the fields that fix the data and the bc policy (not the eval), and of the
-        code of the stages that make them (:data:`_PHASE_CODE`): a cache built by other code
-        is not reused."""
+        """Hash of the fields that fix phase 2's data (not the eval; phase 1's fields among
+        them), and of the code of the stages that make them (:data:`_PHASE_CODE`): a cache
+        built by other code is not reused."""
         d = self.model_dump(mode="json", exclude=set(_EVAL_FIELDS))
         d["code"] = {c: code_version(c) for c in _PHASE_CODE}
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+    def phase1_key(self) -> str:
+        """Hash of the fields that fix phase 1 (the expert logs and the bc policy) and of the
+        code that makes them (:data:`_PHASE1_FIELDS`, :data:`_PHASE1_CODE`)."""
+        d = self.model_dump(mode="json", include=set(_PHASE1_FIELDS))
+        d["code"] = {c: code_version(c) for c in _PHASE1_CODE}
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     def gc_key(self, member: int = 0) -> str:
@@ -341,7 +358,7 @@ def run_experiment(
                 "val_pitch": bc.val_acc_pitch, "seconds": {"simulate": t_sim,
                 "process": t_proc, "train": time.perf_counter() - t0 - t_sim - t_proc}}  # fmt: skip
 
-    bc = _cached(out, "phase1", key, phase1, log)
+    bc = _cached(out, "phase1", config.phase1_key(), phase1, log)
     secs["phase1"] = float(sum(bc["seconds"].values()))
     log(f"phase 1: bc {bc['run_id']} val yaw {bc['val_yaw']:.2f}, {bc['seconds']}")
 
@@ -351,7 +368,7 @@ def run_experiment(
         collect = CollectConfig(
             seed=config.seed, minutes=config.explore_minutes, n_logs=config.explore_logs,
             first_run=100, world=config.world, exploration=config.exploration,
-            mc_samples=config.mc_samples,
+            mc_samples=config.mc_samples, fence_margin_m=config.explore_fence_m,
         )  # fmt: skip
         explore_logs = simulate_exploration_logs(
             out / "logs" / "explore", bc["run_dir"], config=collect, sim_config=sim_cfg,

@@ -26,6 +26,13 @@ def simulate_logs(
         bool, typer.Option(help="with --policy RUN: the paper's uncertainty-guided exploration")
     ] = False,
     n_logs: Annotated[int, typer.Option(help="runs in the same world (run index 0..N-1)")] = 1,
+    fence: Annotated[
+        float | None,
+        typer.Option(
+            help="with --policy RUN: closer than this to the world's edge (m) the expert's "
+            "turn-back rule steers (logged as source 'expert'); default: no fence"
+        ),
+    ] = None,
     preview: Annotated[bool, typer.Option(help="also write a PNG contact sheet per log")] = False,
 ) -> None:
     """Swim runs in a seeded reef and write one ROS 2 MCAP log per run."""
@@ -46,11 +53,14 @@ def simulate_logs(
     if explore and policy == "expert":
         console.print("[red]error:[/red] --explore needs --policy RUN_DIR (a trained policy)")
         raise typer.Exit(2)
+    if fence is not None and (policy == "expert" or fence <= 0):
+        console.print("[red]error:[/red] --fence needs --policy RUN_DIR and a margin > 0 m")
+        raise typer.Exit(2)
     if minutes <= 0 or n_logs < 1 or seed < 0:
         console.print("[red]error:[/red] --minutes must be > 0, --n-logs >= 1, --seed >= 0")
         raise typer.Exit(2)
     if policy != "expert":
-        _simulate_policy_logs(out, Path(policy), seed, minutes, world, n_logs, explore)
+        _simulate_policy_logs(out, Path(policy), seed, minutes, world, n_logs, explore, fence)
         return
     try:
         w = World.from_preset(world, seed)
@@ -82,7 +92,14 @@ def simulate_logs(
 
 
 def _simulate_policy_logs(
-    out: Path, run: Path, seed: int, minutes: float, world: str, n_logs: int, explore: bool
+    out: Path,
+    run: Path,
+    seed: int,
+    minutes: float,
+    world: str,
+    n_logs: int,
+    explore: bool,
+    fence: float | None = None,
 ) -> None:
     """A trained policy drives (with exploration: the paper's phase-2 collection; each logged
     action's source is 'exploration' where the exploration action was taken, else 'policy')."""
@@ -91,7 +108,10 @@ def _simulate_policy_logs(
     from pipelines.sim.errors import SimError
 
     try:
-        cfg = CollectConfig(seed=seed, minutes=minutes, n_logs=n_logs, world=world, explore=explore)
+        cfg = CollectConfig(
+            seed=seed, minutes=minutes, n_logs=n_logs, world=world, explore=explore,
+            fence_margin_m=fence,
+        )  # fmt: skip
         paths = simulate_exploration_logs(out, run, config=cfg)
     except (ClosedLoopError, SimError, OSError) as exc:
         console.print(f"[red]error:[/red] {exc}")

@@ -160,6 +160,12 @@ class SimConfig(BaseModel):
         description="pose that turns world goals into body goals: true, or the live odometry",
     )
     max_substep_s: float = Field(default=0.01, gt=0.0, le=0.05)
+    fence_margin_m: float | None = Field(
+        default=None,
+        gt=0.0,
+        description="a policy's run: closer than this to the world's edge the expert's "
+        "turn-back rule steers the yaw (logged with source 'expert'), a survey's geofence",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> SimConfig:

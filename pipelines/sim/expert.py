@@ -13,7 +13,7 @@ from pipelines.sim.config import SimConfig
 from pipelines.sim.robot import RobotState
 from pipelines.sim.world import World
 
-__all__ = ["Expert", "ExpertConfig"]
+__all__ = ["Expert", "ExpertConfig", "edge_bearing", "fence_yaw_class"]
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,30 @@ class ExpertConfig:
 
 def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
+
+
+def edge_bearing(world: World, s: RobotState, margin_m: float) -> float | None:
+    """Bearing (rad, body frame, left positive) from the robot to the world's centre when it
+    is less than ``margin_m`` metres from the world's edge, else None: the expert's turn-back
+    rule."""
+    x, y = float(s.position[0]), float(s.position[1])
+    if bool(world.inside(x, y, margin_m)):
+        return None
+    d = np.array([world.size / 2, world.size / 2]) - s.position[:2]
+    a = np.arctan2(d[..., 1], d[..., 0]) - s.yaw
+    return float(np.arctan2(np.sin(a), np.cos(a)))
+
+
+def fence_yaw_class(
+    world: World, cfg: SimConfig, s: RobotState, margin_m: float, kp: float = 0.6
+) -> int | None:
+    """Yaw class (-3..3) that turns the robot back to the world's centre when it is less than
+    ``margin_m`` metres from the edge (a survey's geofence: the rate ``kp`` x bearing, in
+    classes of ``cfg.robot.yaw_rate_per_class_deg``), else None."""
+    err = edge_bearing(world, s, margin_m)
+    if err is None:
+        return None
+    return int(np.clip(round(kp * err / math.radians(cfg.robot.yaw_rate_per_class_deg)), -3, 3))
 
 
 @dataclass
@@ -60,11 +84,9 @@ class Expert:
 
     def _yaw_target(self, s: RobotState) -> float | None:
         """Bearing error (rad) to steer on, or None to wander."""
-        w = self.world
-        x, y = float(s.position[0]), float(s.position[1])
-        if not bool(w.inside(x, y, self.ecfg.edge_margin_m)):
-            c = np.array([w.size / 2, w.size / 2])
-            return float(self._bearing(s, c))
+        back = edge_bearing(self.world, s, self.ecfg.edge_margin_m)
+        if back is not None:
+            return back
         d = np.hypot(*(self.targets - s.position[:2]).T)
         b = self._bearing(s, self.targets)
         half = math.radians(self.cfg.front.hfov_deg) / 2

@@ -20,7 +20,7 @@ from pipelines.sim.camera import R_BC, intrinsics
 from pipelines.sim.config import SimConfig
 from pipelines.sim.env import GoalSequence, SimEnv
 from pipelines.sim.errors import PolicyOutputError
-from pipelines.sim.expert import Expert
+from pipelines.sim.expert import Expert, fence_yaw_class
 from pipelines.sim.messages import TOPICS, MessageFactory
 from pipelines.sim.world import World
 
@@ -171,6 +171,7 @@ def swim(
             traj[k] = s.position
             alt[k] = s.position[2] - float(world.height(s.position[0], s.position[1]))
             coral_under += int(bool(world.is_coral(s.position[0], s.position[1])))
+            step_source = source
             if expert is not None:
                 yc, pc = expert.act(s)
             else:
@@ -189,7 +190,11 @@ def swim(
                     yc, pc = classes_from_probs(yp, pp, policy_rng)
                 except ValueError as exc:
                     raise PolicyOutputError(type(policy).__name__, str(exc)) from exc
-            res = env.step(yc, pc, source)
+                if cfg.fence_margin_m is not None:
+                    back = fence_yaw_class(world, cfg, s, cfg.fence_margin_m)
+                    if back is not None:
+                        yc, step_source = back, "expert"
+            res = env.step(yc, pc, step_source)
             for ev in res.events:
                 if ev.kind == "down":
                     last_down = ev.data["jpeg"]
@@ -215,6 +220,9 @@ def swim(
                 )
             obs = res.obs
         if writer is not None:
+            fence = {} if policy is None or cfg.fence_margin_m is None else {
+                "fence_margin_m": repr(float(cfg.fence_margin_m))
+            }  # fmt: skip
             for name, rec in _metadata(env, source).items():
                 writer.add_metadata(name, rec)
             writer.add_metadata(
@@ -234,6 +242,7 @@ def swim(
                     "goals_reached_ns_json": json.dumps(
                         [] if goal_seq is None else goal_seq.reached_ns
                     ),
+                    **fence,
                 },
             )
             writer.finish()  # type: ignore[no-untyped-call]

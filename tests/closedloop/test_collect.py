@@ -59,3 +59,39 @@ def test_logged_sources_say_where_exploration_was_taken(tmp_path: Path, world: o
     for m, h in zip(logged, pol.history, strict=True):  # an exploration step executes its class
         if m.source == "exploration":
             assert m.yaw_class == h.expl_class
+
+
+class Sure:
+    """A confident behaviour policy that never turns: exploration's gate stays almost shut."""
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        yaw = np.full(7, 1e-3)
+        yaw[3] = 1.0
+        return yaw / yaw.sum(), one_hot(0)
+
+
+def test_fenced_steps_keep_the_expert_source(tmp_path: Path, world: object) -> None:
+    """With ``fence_margin_m`` the steps the fence steered are logged as 'expert' (the source
+    rewrite after the run keeps them); the others carry the exploration wrapper's source."""
+    import json
+
+    from mcap.reader import make_reader
+    from mcap_ros2.reader import read_ros2_messages
+
+    from pipelines.closedloop.collect import exploring_policy
+
+    cfg = CollectConfig(seed=3, minutes=3.0, n_logs=1, fence_margin_m=12.0)
+    sim = SMALL.model_copy(update={"render_down": False})
+    pol = exploring_policy(Sure(), cfg.exploration)
+    (path,) = simulate_exploration_logs(tmp_path, pol, config=cfg, sim_config=sim, world=world)
+    logged = [m.ros_msg.source for m in read_ros2_messages(str(path), topics=["/cmd/action"])]
+    assert len(logged) == len(pol.history) == 3 * 60 * 6
+    fenced = [i for i, s in enumerate(logged) if s == "expert"]
+    assert fenced, "a straight swimmer for 3 min meets the fence"
+    assert all(logged[i] == pol.history[i].source for i in range(len(logged)) if i not in fenced)
+    assert logged[fenced[-1] + 1 :].count("policy") > 0  # the policy drives again after the turn
+    with path.open("rb") as f:
+        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    assert meta["nav2goal.run"]["fence_margin_m"] == "12.0"
+    kinds = [c[1] for c in json.loads(meta["nav2goal.run"]["collisions_json"])]
+    assert "edge" not in kinds

@@ -65,5 +65,28 @@ def test_phase_key_follows_the_code_that_makes_the_data(monkeypatch: pytest.Monk
     def edited(stage: str | None = None) -> str:
         return real(stage) + ("+" if stage == "odometry" else "")
 
+    b1 = med.phase1_key()
     monkeypatch.setattr(experiment, "code_version", edited)
-    assert med.phase_key() != before
+    assert med.phase_key() != before and med.phase1_key() != b1
+
+
+def test_phase1_key_keeps_the_bc_when_only_phase_2_changes() -> None:
+    """Phase 2's own fields (its logs, exploration, the fence, its collision cut) rebuild phase
+    2 and keep phase 1's expert logs and bc; phase 1's fields change both keys."""
+    from pipelines.closedloop.config import ExplorationConfig
+
+    med = ExperimentConfig.scale("medium")
+    for change in ({"explore_fence_m": 12.0}, {"explore_minutes": 1.0}, {"plain_logs": 3},
+                   {"exploration": ExplorationConfig(seed=5)},
+                   {"phase2_collision_cut_s": (6.0, 2.0)}):  # fmt: skip
+        other = med.model_copy(update=change)
+        assert other.phase1_key() == med.phase1_key(), change
+        assert other.phase_key() != med.phase_key(), change
+    for change in ({"expert_minutes": 1.0}, {"tau": 20}, {"seed": 4},
+                   {"train_overrides": {"optim": {"epochs": 2}}}):  # fmt: skip
+        other = med.model_copy(update=change)
+        assert other.phase1_key() != med.phase1_key(), change
+        assert other.phase_key() != med.phase_key(), change
+    ev = med.model_copy(update={"trials": 5, "gc_tau": 45})
+    assert ev.phase1_key() == med.phase1_key()
+    assert med.explore_fence_m is None and ExperimentConfig.scale("large").explore_fence_m is None

@@ -128,3 +128,33 @@ def test_swim_with_policy_and_goals_logs_policy_source(calm_world: World) -> Non
     run = swim(calm_world, seed=4, seconds=3.0, policy=pol, goals=[(0.0, 0.0)], config=cfg)
     assert len(pol.goals) == 18 and all(g is not None for g in pol.goals)
     assert run.goals_reached == 0
+
+
+class Straight:
+    """A policy that never turns and holds its depth: it swims into the world's edge."""
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        return one_hot(0), one_hot(0)
+
+
+@pytest.mark.slow
+def test_fence_turns_a_policy_back_before_the_edge(calm_world: World) -> None:
+    """Without the fence a straight swimmer is held against the world's edge; with it the
+    expert's turn-back rule steers it round inside the margin and hands the yaw back."""
+    cam = SimConfig().front.model_copy(update={"width": 16, "height": 12})
+    free = SimConfig(render_down=False, front=cam)
+    fenced = free.model_copy(update={"fence_margin_m": 12.0})
+    runs = {c.fence_margin_m: swim(calm_world, seed=2, seconds=240.0, policy=Straight(), config=c)
+            for c in (free, fenced)}  # fmt: skip
+    edge = {m: float(np.min(np.r_[r.trajectory[:, :2], calm_world.size - r.trajectory[:, :2]]))
+            for m, r in runs.items()}  # fmt: skip
+    assert edge[None] == pytest.approx(1.0)  # clamped at the boundary
+    assert runs[None].collisions > 50  # one contact every 0.5 s along the edge
+    assert edge[12.0] > 9.0  # the turn takes a little room past the margin
+    assert runs[12.0].collisions < 5
+    assert np.ptp(runs[12.0].trajectory[:, 0]) > 40.0  # it still swims across the world
+
+
+def test_fence_needs_a_positive_margin() -> None:
+    with pytest.raises(ValueError, match="fence_margin_m"):
+        SimConfig(fence_margin_m=0.0)
