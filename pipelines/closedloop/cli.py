@@ -117,6 +117,10 @@ def explore_logs(
     logs: Annotated[int, typer.Option(help="number of logs")] = 1,
     world: Annotated[str, typer.Option(help="simulator preset")] = "calm",
     explore: Annotated[bool, typer.Option(help="uncertainty-guided exploration")] = True,
+    fence: Annotated[
+        float | None,
+        typer.Option(help="turn back closer than this to the world's edge (m); default: none"),
+    ] = None,
 ) -> None:
     """Swim a trained policy with exploration in the simulator and write MCAP logs."""
     from pipelines.closedloop.collect import CollectConfig, simulate_exploration_logs
@@ -125,7 +129,8 @@ def explore_logs(
     try:
         cfg = validated(
             CollectConfig,
-            {"seed": seed, "minutes": minutes, "n_logs": logs, "world": world, "explore": explore},
+            {"seed": seed, "minutes": minutes, "n_logs": logs, "world": world, "explore": explore,
+             "fence_margin_m": fence},  # fmt: skip
             "explore-logs options",
         )
         paths = simulate_exploration_logs(out, policy, config=cfg)

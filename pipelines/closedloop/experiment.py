@@ -132,7 +132,11 @@ class ExperimentConfig(BaseModel):
         every sample (``quality_ok`` flags an absolute pose sigma over 1 m, most of a 4-minute
         log, while a goal needs only the pose relative to 15 s earlier), the
         paper's 30 start/goal pairs (15-30 m) and 6 spliced 10-waypoint missions; gc is
-        evaluated on the raw goal and on the goal clipped to 4 m."""
+        evaluated on the raw goal and on the goal clipped to 4 m. Phase 2's runs turn back 12 m
+        from the world's edge (the expert's margin; ``explore_fence_m``): without it the
+        exploring bc slid along the edge (1.5-3 contacts a minute) and gc learnt from it
+        (large scale, seeds 2 and 3, two trainings each: gc_clip reached 23, 24 and 29, 30 of
+        30 with 7, 5 and 1, 0 collisions, against 18 / 10 and 26 / 2 without; docs/experiment.md)."""
         net = {"threads": 1, "model": {"width": 16, "hidden": 64},
                "data": {"image_height": 48, "image_width": 64},
                "optim": {"epochs": 8, "batch_size": 32}, "eval": {"mc_samples": 8}}  # fmt: skip
@@ -143,6 +147,7 @@ class ExperimentConfig(BaseModel):
             spacing_m=6.0, mc_samples=8, agreement_trials=3,
             episode=EpisodeConfig(time_slack=2.0, time_margin_s=20.0), gc_tau=90,
             gc_train_overrides={"data": {"require_quality_ok": False}}, gc_goal_clip_m=4.0,
+            explore_fence_m=12.0,
         )  # fmt: skip
 
     @classmethod

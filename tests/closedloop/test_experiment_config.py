@@ -76,7 +76,7 @@ def test_phase1_key_keeps_the_bc_when_only_phase_2_changes() -> None:
     from pipelines.closedloop.config import ExplorationConfig
 
     med = ExperimentConfig.scale("medium")
-    for change in ({"explore_fence_m": 12.0}, {"explore_minutes": 1.0}, {"plain_logs": 3},
+    for change in ({"explore_fence_m": None}, {"explore_minutes": 1.0}, {"plain_logs": 3},
                    {"exploration": ExplorationConfig(seed=5)},
                    {"phase2_collision_cut_s": (6.0, 2.0)}):  # fmt: skip
         other = med.model_copy(update=change)
@@ -89,4 +89,5 @@ def test_phase1_key_keeps_the_bc_when_only_phase_2_changes() -> None:
         assert other.phase_key() != med.phase_key(), change
     ev = med.model_copy(update={"trials": 5, "gc_tau": 45})
     assert ev.phase1_key() == med.phase1_key()
-    assert med.explore_fence_m is None and ExperimentConfig.scale("large").explore_fence_m is None
+    assert med.explore_fence_m == ExperimentConfig.scale("large").explore_fence_m == 12.0
+    assert ExperimentConfig.scale("quick").explore_fence_m is None  # toy logs stay in the middle
