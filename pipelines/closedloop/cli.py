@@ -129,8 +129,14 @@ def explore_logs(
     try:
         cfg = validated(
             CollectConfig,
-            {"seed": seed, "minutes": minutes, "n_logs": logs, "world": world, "explore": explore,
-             "fence_margin_m": fence},  # fmt: skip
+            {
+                "seed": seed,
+                "minutes": minutes,
+                "n_logs": logs,
+                "world": world,
+                "explore": explore,
+                "fence_margin_m": fence,
+            },  # fmt: skip
             "explore-logs options",
         )
         paths = simulate_exploration_logs(out, policy, config=cfg)
