@@ -47,7 +47,7 @@ def edge_bearing(world: World, s: RobotState, margin_m: float) -> float | None:
 
 
 def fence_yaw_class(
-    world: World, cfg: SimConfig, s: RobotState, margin_m: float, kp: float = 0.6
+    world: World, cfg: SimConfig, s: RobotState, margin_m: float, kp: float = ExpertConfig.yaw_kp
 ) -> int | None:
     """Yaw class (-3..3) that turns the robot back to the world's centre when it is less than
     ``margin_m`` metres from the edge (a survey's geofence: the rate ``kp`` x bearing, in
