@@ -136,7 +136,7 @@ def explore_logs(
                 "world": world,
                 "explore": explore,
                 "fence_margin_m": fence,
-            },  # fmt: skip
+            },
             "explore-logs options",
         )
         paths = simulate_exploration_logs(out, policy, config=cfg)

@@ -125,9 +125,7 @@ def set_action_sources(
     return changed
 
 
-def _with_source(
-    data: bytes, source: str, path: Path, keep: tuple[str, ...] = ()
-) -> tuple[bytes, int]:
+def _with_source(data: bytes, source: str, path: Path, keep: tuple[str, ...]) -> tuple[bytes, int]:
     """CDR bytes with the trailing string field replaced by ``source`` (unless it is one of
     ``keep``)."""
     for old in ("policy", "exploration", "expert", "label"):

@@ -66,6 +66,12 @@ _PHASE1_FIELDS = frozenset(
 _PHASE1_CODE = ("sim", "ingest", "odometry", "relabel", "train", "policy.py")
 
 
+def _key(fields: dict[str, Any], code: tuple[str, ...]) -> str:
+    """16 hex digits of the SHA-256 of ``fields`` and the versions of the ``code`` stages."""
+    d = {**fields, "code": {c: code_version(c) for c in code}}
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
 class ExperimentConfig(BaseModel):
     """Scale of the experiment; the defaults follow the paper (hours on 2 CPU cores)."""
 
@@ -188,16 +194,12 @@ class ExperimentConfig(BaseModel):
         """Hash of the fields that fix phase 2's data (not the eval; phase 1's fields among
         them), and of the code of the stages that make them (:data:`_PHASE_CODE`): a cache
         built by other code is not reused."""
-        d = self.model_dump(mode="json", exclude=set(_EVAL_FIELDS))
-        d["code"] = {c: code_version(c) for c in _PHASE_CODE}
-        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+        return _key(self.model_dump(mode="json", exclude=set(_EVAL_FIELDS)), _PHASE_CODE)
 
     def phase1_key(self) -> str:
         """Hash of the fields that fix phase 1 (the expert logs and the bc policy) and of the
         code that makes them (:data:`_PHASE1_FIELDS`, :data:`_PHASE1_CODE`)."""
-        d = self.model_dump(mode="json", include=set(_PHASE1_FIELDS))
-        d["code"] = {c: code_version(c) for c in _PHASE1_CODE}
-        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+        return _key(self.model_dump(mode="json", include=set(_PHASE1_FIELDS)), _PHASE1_CODE)
 
     def gc_key(self, member: int = 0) -> str:
         """:meth:`phase_key` with the gc training's own fields (and the ensemble member's

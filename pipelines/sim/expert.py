@@ -34,6 +34,15 @@ def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
 
+def _bearing(s: RobotState, xy: np.ndarray) -> np.ndarray:
+    """Bearing (rad, body frame, left positive, in [-pi, pi]) from the robot to points ``xy``
+    (..., 2, world metres)."""
+    d = xy - s.position[:2]
+    a = np.arctan2(d[..., 1], d[..., 0]) - s.yaw
+    out: np.ndarray = np.arctan2(np.sin(a), np.cos(a))
+    return out
+
+
 def edge_bearing(world: World, s: RobotState, margin_m: float) -> float | None:
     """Bearing (rad, body frame, left positive) from the robot to the world's centre when it
     is less than ``margin_m`` metres from the world's edge, else None: the expert's turn-back
@@ -41,9 +50,7 @@ def edge_bearing(world: World, s: RobotState, margin_m: float) -> float | None:
     x, y = float(s.position[0]), float(s.position[1])
     if bool(world.inside(x, y, margin_m)):
         return None
-    d = np.array([world.size / 2, world.size / 2]) - s.position[:2]
-    a = np.arctan2(d[..., 1], d[..., 0]) - s.yaw
-    return float(np.arctan2(np.sin(a), np.cos(a)))
+    return float(_bearing(s, np.array([world.size / 2, world.size / 2])))
 
 
 def fence_yaw_class(
@@ -76,19 +83,13 @@ class Expert:
         self._wander_class = 0
         self._wander_until = -1.0
 
-    def _bearing(self, s: RobotState, xy: np.ndarray) -> np.ndarray:
-        d = xy - s.position[:2]
-        a = np.arctan2(d[..., 1], d[..., 0]) - s.yaw
-        out: np.ndarray = np.arctan2(np.sin(a), np.cos(a))
-        return out
-
     def _yaw_target(self, s: RobotState) -> float | None:
         """Bearing error (rad) to steer on, or None to wander."""
         back = edge_bearing(self.world, s, self.ecfg.edge_margin_m)
         if back is not None:
             return back
         d = np.hypot(*(self.targets - s.position[:2]).T)
-        b = self._bearing(s, self.targets)
+        b = _bearing(s, self.targets)
         half = math.radians(self.cfg.front.hfov_deg) / 2
         seen = (np.abs(b) < half) & (d < self.ecfg.view_range_m) & (d > 2.0)
         if seen.any():
