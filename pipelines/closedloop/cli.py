@@ -121,6 +121,10 @@ def explore_logs(
         float | None,
         typer.Option(help="turn back closer than this to the world's edge (m); default: none"),
     ] = None,
+    shield: Annotated[
+        bool,
+        typer.Option(help="the expert turns away from terrain too steep to climb in time"),
+    ] = False,
 ) -> None:
     """Swim a trained policy with exploration in the simulator and write MCAP logs."""
     from pipelines.closedloop.collect import CollectConfig, simulate_exploration_logs
@@ -136,6 +140,7 @@ def explore_logs(
                 "world": world,
                 "explore": explore,
                 "fence_margin_m": fence,
+                "obstacle_shield": shield,
             },
             "explore-logs options",
         )

@@ -49,6 +49,9 @@ class CollectConfig(BaseModel):
     #: closer than this to the world's edge (m) the simulator's fence steers back to the centre
     #: (``SimConfig.fence_margin_m``; logged as source 'expert'); None: no fence, the paper
     fence_margin_m: float | None = Field(None, gt=0.0)
+    #: where terrain ahead is too steep to climb in time the expert's avoidance turn steers
+    #: (``SimConfig.obstacle_shield``; logged as source 'expert'); False: none, the paper
+    obstacle_shield: bool = False
     mc_samples: int | None = Field(None, ge=1)
     torch_threads: int | None = Field(1, ge=1, description="torch threads of the policy")
 
@@ -152,10 +155,13 @@ def simulate_exploration_logs(
         sim = importlib.import_module("pipelines.sim")
     except ImportError as e:
         raise SimulatorUnavailableError(f"pipelines.sim is not available: {e}") from None
-    if config.fence_margin_m is not None:
-        sim_config = (sim_config or sim.SimConfig()).model_copy(
-            update={"fence_margin_m": config.fence_margin_m}
-        )
+    guards: dict[str, Any] = (
+        {"fence_margin_m": config.fence_margin_m} if config.fence_margin_m else {}
+    )
+    if config.obstacle_shield:
+        guards["obstacle_shield"] = True
+    if guards:
+        sim_config = (sim_config or sim.SimConfig()).model_copy(update=guards)
     hz = float(sim_config.control_hz) if sim_config is not None else 6.0
     if isinstance(policy_run, ExploringPolicy):  # already wrapped: drive it as it is
         policy: Policy = policy_run

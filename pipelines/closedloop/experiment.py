@@ -88,6 +88,9 @@ class ExperimentConfig(BaseModel):
     #: phase 2's runs (exploration and plain bc) turn back closer than this to the world's
     #: edge (m; the expert's rule, ``CollectConfig.fence_margin_m``); None: no fence, the paper
     explore_fence_m: float | None = Field(None, gt=0.0)
+    #: phase 2's runs turn away from terrain too steep to climb in time (the expert's
+    #: avoidance, ``CollectConfig.obstacle_shield``); False: none, the paper
+    explore_shield: bool = False
     train_preset: str = "demo"
     #: nested overrides of the training preset, e.g. {"data": {"image_height": 48}}
     train_overrides: dict[str, Any] = Field(default_factory=dict)
@@ -376,6 +379,7 @@ def run_experiment(
             seed=config.seed, minutes=config.explore_minutes, n_logs=config.explore_logs,
             first_run=100, world=config.world, exploration=config.exploration,
             mc_samples=config.mc_samples, fence_margin_m=config.explore_fence_m,
+            obstacle_shield=config.explore_shield,
         )  # fmt: skip
         explore_logs = simulate_exploration_logs(
             out / "logs" / "explore", bc["run_dir"], config=collect, sim_config=sim_cfg,

@@ -33,6 +33,13 @@ def simulate_logs(
             "turn-back rule steers (logged as source 'expert'); default: no fence"
         ),
     ] = None,
+    shield: Annotated[
+        bool,
+        typer.Option(
+            help="with --policy RUN: where terrain ahead is too steep to climb in time the "
+            "expert's avoidance turn steers (logged as source 'expert')"
+        ),
+    ] = False,
     preview: Annotated[bool, typer.Option(help="also write a PNG contact sheet per log")] = False,
 ) -> None:
     """Swim runs in a seeded reef and write one ROS 2 MCAP log per run."""
@@ -56,11 +63,18 @@ def simulate_logs(
     if fence is not None and (policy == "expert" or fence <= 0):
         console.print("[red]error:[/red] --fence needs --policy RUN_DIR and a margin > 0 m")
         raise typer.Exit(2)
+    if shield and policy == "expert":
+        console.print(
+            "[red]error:[/red] --shield needs --policy RUN_DIR (the expert avoids anyway)"
+        )
+        raise typer.Exit(2)
     if minutes <= 0 or n_logs < 1 or seed < 0:
         console.print("[red]error:[/red] --minutes must be > 0, --n-logs >= 1, --seed >= 0")
         raise typer.Exit(2)
     if policy != "expert":
-        _simulate_policy_logs(out, Path(policy), seed, minutes, world, n_logs, explore, fence)
+        _simulate_policy_logs(
+            out, Path(policy), seed, minutes, world, n_logs, explore, fence, shield
+        )
         return
     try:
         w = World.from_preset(world, seed)
@@ -100,6 +114,7 @@ def _simulate_policy_logs(
     n_logs: int,
     explore: bool,
     fence: float | None = None,
+    shield: bool = False,
 ) -> None:
     """A trained policy drives (with exploration: the paper's phase-2 collection; each logged
     action's source is 'exploration' where the exploration action was taken, else 'policy')."""
@@ -110,7 +125,7 @@ def _simulate_policy_logs(
     try:
         cfg = CollectConfig(
             seed=seed, minutes=minutes, n_logs=n_logs, world=world, explore=explore,
-            fence_margin_m=fence,
+            fence_margin_m=fence, obstacle_shield=shield,
         )  # fmt: skip
         paths = simulate_exploration_logs(out, run, config=cfg)
     except (ClosedLoopError, SimError, OSError) as exc:

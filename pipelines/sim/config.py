@@ -166,6 +166,12 @@ class SimConfig(BaseModel):
         description="a policy's run: closer than this to the world's edge the expert's "
         "turn-back rule steers the yaw (logged with source 'expert'), a survey's geofence",
     )
+    obstacle_shield: bool = Field(
+        default=False,
+        description="a policy's run: where terrain ahead is too steep to climb in time (a coral "
+        "head, a rock, the seabed dived at) the expert's avoidance turn steers yaw and pitch (logged with "
+        "source 'expert'), as a safety pilot would",
+    )
 
     @model_validator(mode="after")
     def _check(self) -> SimConfig:

@@ -13,7 +13,7 @@ from pipelines.sim.config import SimConfig
 from pipelines.sim.robot import RobotState
 from pipelines.sim.world import World
 
-__all__ = ["Expert", "ExpertConfig", "edge_bearing", "fence_yaw_class"]
+__all__ = ["Expert", "ExpertConfig", "avoid_classes", "edge_bearing", "fence_yaw_class"]
 
 
 @dataclass(frozen=True)
@@ -120,14 +120,7 @@ class Expert:
             )
             yaw_cls = int(np.clip(round(rate / math.radians(rc.yaw_rate_per_class_deg)), -3, 3))
         # terrain following: clear the highest terrain ahead by the altitude set point
-        w = self.world
-        ahead = np.linspace(0.3, 4.0, 10)
-        lat = np.array([-0.4, 0.0, 0.4])
-        cy, sy = math.cos(s.yaw), math.sin(s.yaw)
-        ax = s.position[0] + ahead[:, None] * cy - lat[None, :] * sy
-        ay = s.position[1] + ahead[:, None] * sy + lat[None, :] * cy
-        hz = w.height(ax, ay)
-        need = hz.max(axis=1) + self.ecfg.altitude_m - s.position[2]  # climb needed at each range
+        ahead, need = _climb_needed(self.world, s, self.ecfg)
         angle = np.arctan2(need, np.maximum(ahead, self.ecfg.pitch_lookahead_m))
         want = float(angle.max())
         max_pitch = 3 * math.radians(rc.pitch_per_class_deg)
@@ -136,20 +129,53 @@ class Expert:
             want = min(want, math.atan2(-floor, self.ecfg.pitch_lookahead_m))
         want = float(np.clip(want, -max_pitch, max_pitch))
         pitch_cls = int(np.clip(round(want / math.radians(rc.pitch_per_class_deg)), -3, 3))
-        # an obstacle too steep to climb in time: turn to the lower side as well
-        steep = np.arctan2(need[:5], ahead[:5]) > max_pitch * 0.9
-        if steep.any():
-            side = []
-            for sgn in (1.0, -1.0):  # left, right
-                a = s.yaw + sgn * 0.6
-                side.append(
-                    float(
-                        w.height(
-                            s.position[0] + ahead[:6] * math.cos(a),
-                            s.position[1] + ahead[:6] * math.sin(a),
-                        ).max()
-                    )
-                )
-            yaw_cls = 3 if side[0] <= side[1] else -3
-            pitch_cls = 3
-        return yaw_cls, pitch_cls
+        avoid = _avoidance(self.world, s, ahead, need, max_pitch)
+        return avoid if avoid is not None else (yaw_cls, pitch_cls)
+
+
+def _climb_needed(world: World, s: RobotState, ecfg: ExpertConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Ranges ahead (m, 0.3-4 m along the heading) and the climb (m) each needs to clear the
+    highest terrain there (over a 0.8 m wide swath) by the altitude set point."""
+    ahead = np.linspace(0.3, 4.0, 10)
+    lat = np.array([-0.4, 0.0, 0.4])
+    cy, sy = math.cos(s.yaw), math.sin(s.yaw)
+    ax = s.position[0] + ahead[:, None] * cy - lat[None, :] * sy
+    ay = s.position[1] + ahead[:, None] * sy + lat[None, :] * cy
+    hz = world.height(ax, ay)
+    need: np.ndarray = hz.max(axis=1) + ecfg.altitude_m - s.position[2]
+    return ahead, need
+
+
+def _avoidance(
+    world: World, s: RobotState, ahead: np.ndarray, need: np.ndarray, max_pitch: float
+) -> tuple[int, int] | None:
+    """(yaw, pitch) classes of the expert's avoidance turn (full climb and a full turn to the
+    lower side, 0.6 rad either way) when the terrain within 2 m ahead is too steep to climb in
+    time (over 0.9 of the steepest pitch), else None."""
+    if not (np.arctan2(need[:5], ahead[:5]) > max_pitch * 0.9).any():
+        return None
+    side = []
+    for sgn in (1.0, -1.0):  # left, right
+        a = s.yaw + sgn * 0.6
+        side.append(
+            float(
+                world.height(
+                    s.position[0] + ahead[:6] * math.cos(a),
+                    s.position[1] + ahead[:6] * math.sin(a),
+                ).max()
+            )
+        )
+    return (3 if side[0] <= side[1] else -3), 3
+
+
+def avoid_classes(
+    world: World,
+    cfg: SimConfig,
+    s: RobotState,
+    ecfg: ExpertConfig = ExpertConfig(),  # noqa: B008
+) -> tuple[int, int] | None:
+    """The expert's obstacle avoidance alone: (yaw, pitch) classes turning away from terrain
+    ahead too steep to climb in time (a coral head, a rock, the seabed dived at), else None.
+    In a policy's run this is the simulator's obstacle shield (``SimConfig.obstacle_shield``)."""
+    ahead, need = _climb_needed(world, s, ecfg)
+    return _avoidance(world, s, ahead, need, 3 * math.radians(cfg.robot.pitch_per_class_deg))

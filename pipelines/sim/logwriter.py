@@ -20,7 +20,7 @@ from pipelines.sim.camera import R_BC, intrinsics
 from pipelines.sim.config import SimConfig
 from pipelines.sim.env import GoalSequence, SimEnv
 from pipelines.sim.errors import PolicyOutputError
-from pipelines.sim.expert import Expert, fence_yaw_class
+from pipelines.sim.expert import Expert, avoid_classes, fence_yaw_class
 from pipelines.sim.messages import TOPICS, MessageFactory
 from pipelines.sim.world import World
 
@@ -194,6 +194,10 @@ def swim(
                     back = fence_yaw_class(world, cfg, s, cfg.fence_margin_m)
                     if back is not None:
                         yc, step_source = back, "expert"
+                if cfg.obstacle_shield:
+                    avoid = avoid_classes(world, cfg, s)
+                    if avoid is not None:
+                        (yc, pc), step_source = avoid, "expert"
             res = env.step(yc, pc, step_source)
             for ev in res.events:
                 if ev.kind == "down":
@@ -223,6 +227,8 @@ def swim(
             fence = {} if policy is None or cfg.fence_margin_m is None else {
                 "fence_margin_m": repr(float(cfg.fence_margin_m))
             }  # fmt: skip
+            if policy is not None and cfg.obstacle_shield:
+                fence["obstacle_shield"] = "true"
             for name, rec in _metadata(env, source).items():
                 writer.add_metadata(name, rec)
             writer.add_metadata(

@@ -95,3 +95,37 @@ def test_fenced_steps_keep_the_expert_source(tmp_path: Path, world: object) -> N
     assert meta["nav2goal.run"]["fence_margin_m"] == "12.0"
     kinds = [c[1] for c in json.loads(meta["nav2goal.run"]["collisions_json"])]
     assert "edge" not in kinds
+
+
+class SureDiver(Sure):
+    """:class:`Sure`, always pitching down: it swims into the reef."""
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        return super().predict(image, goal)[0], one_hot(-2)
+
+
+def test_shielded_steps_keep_the_expert_source(tmp_path: Path, world: object) -> None:
+    """With ``obstacle_shield`` the steps the expert's avoidance took over are logged as
+    'expert' with its full climb (the source rewrite keeps them), the others keep the
+    wrapper's sources, and the diving policy never touches the reef."""
+    import json
+
+    from mcap_ros2.reader import read_ros2_messages
+
+    from pipelines.closedloop.collect import exploring_policy
+
+    cfg = CollectConfig(seed=3, minutes=1.0, n_logs=1, obstacle_shield=True)
+    sim = SMALL.model_copy(update={"render_down": False})
+    pol = exploring_policy(SureDiver(), cfg.exploration)
+    (path,) = simulate_exploration_logs(tmp_path, pol, config=cfg, sim_config=sim, world=world)
+    logged = [m.ros_msg for m in read_ros2_messages(str(path), topics=["/cmd/action"])]
+    shielded = [i for i, m in enumerate(logged) if m.source == "expert"]
+    assert shielded, "a diver meets the reef within a minute"
+    assert all(logged[i].pitch_class == 3 and abs(logged[i].yaw_class) == 3 for i in shielded)
+    others = [i for i in range(len(logged)) if i not in shielded]
+    assert all(logged[i].source == pol.history[i].source for i in others)
+    assert all(logged[i].pitch_class == -2 for i in others)  # the policy drives between
+    with path.open("rb") as f:
+        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    assert meta["nav2goal.run"]["obstacle_shield"] == "true"
+    assert json.loads(meta["nav2goal.run"]["collisions_json"]) == []

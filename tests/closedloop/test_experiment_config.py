@@ -76,7 +76,8 @@ def test_phase1_key_keeps_the_bc_when_only_phase_2_changes() -> None:
     from pipelines.closedloop.config import ExplorationConfig
 
     med = ExperimentConfig.scale("medium")
-    for change in ({"explore_fence_m": None}, {"explore_minutes": 1.0}, {"plain_logs": 3},
+    for change in ({"explore_fence_m": None}, {"explore_shield": True},
+                   {"explore_minutes": 1.0}, {"plain_logs": 3},
                    {"exploration": ExplorationConfig(seed=5)},
                    {"phase2_collision_cut_s": (6.0, 2.0)}):  # fmt: skip
         other = med.model_copy(update=change)

@@ -155,6 +155,29 @@ def test_fence_turns_a_policy_back_before_the_edge(calm_world: World) -> None:
     assert np.ptp(runs[12.0].trajectory[:, 0]) > 40.0  # it still swims across the world
 
 
+class Diver:
+    """A policy that never turns and always pitches down: it swims into the reef."""
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        return one_hot(0), one_hot(-2)
+
+
+@pytest.mark.slow
+def test_obstacle_shield_keeps_a_diving_policy_off_the_reef(calm_world: World) -> None:
+    """Without the shield a diving swimmer is in contact with the reef most of the time; with
+    it the expert's avoidance (full climb, turn to the lower side) takes over close to the
+    terrain and hands the controls back: no contact, yet the swimmer stays near the bottom."""
+    cam = SimConfig().front.model_copy(update={"width": 16, "height": 12})
+    free = SimConfig(render_down=False, front=cam, fence_margin_m=12.0)
+    shielded = free.model_copy(update={"obstacle_shield": True})
+    runs = {c.obstacle_shield: swim(calm_world, seed=2, seconds=120.0, policy=Diver(), config=c)
+            for c in (free, shielded)}  # fmt: skip
+    assert runs[False].collisions > 100  # one contact every 0.5 s on the seabed
+    assert runs[True].collisions == 0
+    assert np.median(runs[True].altitude_m) < 2.0  # the policy's dive still drives between
+    assert np.ptp(runs[True].trajectory[:, 0]) + np.ptp(runs[True].trajectory[:, 1]) > 20.0
+
+
 def test_fence_needs_a_positive_margin() -> None:
     with pytest.raises(ValueError, match="fence_margin_m"):
         SimConfig(fence_margin_m=0.0)
