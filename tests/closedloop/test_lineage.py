@@ -61,7 +61,8 @@ def test_first_difference_names_the_stage_where_builds_part() -> None:
     assert diff == ["gc[0].weights_sha256", "gc_clip collisions"]
 
     c = copy.deepcopy(a)
-    c["environment"]["torch_cpu_capability"] = "AVX2"  # another host's kernels
+    here = c["environment"]["torch_cpu_capability"]  # another host's kernels:
+    c["environment"]["torch_cpu_capability"] = "AVX512" if here != "AVX512" else "AVX2"
     c["lineage"]["bc"]["table_hashes"]["samples"] = "1" * 64
     c["lineage"]["bc"]["environment"] = c["environment"]
     diff = [r.item for r in compare_reports(a, c) if not r.same]
