@@ -224,11 +224,11 @@ def swim(
                 )
             obs = res.obs
         if writer is not None:
-            fence = {} if policy is None or cfg.fence_margin_m is None else {
-                "fence_margin_m": repr(float(cfg.fence_margin_m))
-            }  # fmt: skip
+            guards: dict[str, str] = {}  # what steered a policy's run besides the policy
+            if policy is not None and cfg.fence_margin_m is not None:
+                guards["fence_margin_m"] = repr(float(cfg.fence_margin_m))
             if policy is not None and cfg.obstacle_shield:
-                fence["obstacle_shield"] = "true"
+                guards["obstacle_shield"] = "true"
             for name, rec in _metadata(env, source).items():
                 writer.add_metadata(name, rec)
             writer.add_metadata(
@@ -248,7 +248,7 @@ def swim(
                     "goals_reached_ns_json": json.dumps(
                         [] if goal_seq is None else goal_seq.reached_ns
                     ),
-                    **fence,
+                    **guards,
                 },
             )
             writer.finish()  # type: ignore[no-untyped-call]
