@@ -36,6 +36,10 @@ class VOConfig(_Frozen):
     #: correct the gyro for its bias (from a VO-free batch solve) before using it as the VO's
     #: rotation prior (run.py gyro_bias_presolve)
     gyro_bias_presolve: bool = True
+    #: integrate the gyro for the rotation prior with the rate allowed to jump at the logged
+    #: commands that changed a class (prepare.gyro_rotation ``jumps``; the simulator's pitch
+    #: rate does, and the trapezoid spread each jump over a 10 ms sample interval)
+    rate_jumps_at_commands: bool = True
     presolve_step_s: float = Field(1.0, gt=0)
     #: recompute VO even where the lake already holds a `vo` partition for the log
     force: bool = False

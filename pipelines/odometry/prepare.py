@@ -47,19 +47,36 @@ def hard_iron_circle_fit(mag: F64, b_world: F64) -> tuple[F64, float]:
     return np.array([hx, hy, float(np.mean(m[:, 2])) - b_world[2]]), float(np.ptp(ang))
 
 
-def gyro_rotation(imu_t: F64, gyro: F64, t0: float, t1: float) -> F64:
-    """Body rotation R_{b0 b1} from integrating the gyro over [t0, t1], the rate linear between
-    samples (trapezoid rule; holding each sample until the next lags a turn by half a sample:
-    p95 error of the keyframe rotations 0.04-0.06 deg vs 0.09-0.11 on simulator logs)."""
+def gyro_rotation(imu_t: F64, gyro: F64, t0: float, t1: float, jumps: F64 | None = None) -> F64:
+    """Body rotation R_{b0 b1} from integrating the gyro over [t0, t1] (times in s), the rate
+    linear between samples (trapezoid rule; holding each sample until the next lags a turn by
+    half a sample: p95 error of the keyframe rotations 0.04-0.06 deg vs 0.09-0.11 on simulator
+    logs). ``jumps``: sorted times where the rate may jump (commands that changed): across a
+    sample interval holding one, the rate is the earlier sample's up to the jump and the later
+    one's after it, where the trapezoid would spread the jump over the interval."""
     i = max(int(np.searchsorted(imu_t, t0, side="right")) - 1, 0)
     j = min(int(np.searchsorted(imu_t, t1, side="left")), len(imu_t) - 1)
-    ts = np.unique(np.clip(np.r_[t0, imu_t[i + 1 : j], t1], t0, t1))
+    knots = [np.array([t0, t1]), imu_t[i + 1 : j]]
+    if jumps is not None and len(jumps):
+        knots.append(jumps[(jumps > t0) & (jumps < t1)])
+    ts = np.unique(np.clip(np.concatenate(knots), t0, t1))
     if len(imu_t) < 2 or len(ts) < 2:
-        w = np.broadcast_to(gyro[i], (len(ts), 3))
+        steps = np.broadcast_to(gyro[i], (max(len(ts) - 1, 0), 3)) * np.diff(ts)[:, None]
     else:
         w = np.stack([np.interp(ts, imu_t, gyro[:, c]) for c in range(3)], axis=1)
+        rate = 0.5 * (w[1:] + w[:-1])
+        if jumps is not None and len(jumps):
+            mid = 0.5 * (ts[1:] + ts[:-1])
+            k = np.clip(np.searchsorted(imu_t, mid, side="right") - 1, 0, len(imu_t) - 2)
+            lo, hi = imu_t[k], imu_t[k + 1]
+            q = np.searchsorted(jumps, lo, side="left")  # a jump at a sample: that sample
+            c = jumps[np.minimum(q, len(jumps) - 1)]  # is the rate before it (left limit)
+            held = (q < len(jumps)) & (c < hi) & (mid > lo) & (mid < hi)
+            side = np.where((mid < c)[:, None], gyro[k], gyro[k + 1])
+            rate = np.where(held[:, None], side, rate)
+        steps = rate * np.diff(ts)[:, None]
     rot = Rotation.identity()
-    for step in 0.5 * (w[1:] + w[:-1]) * np.diff(ts)[:, None]:
+    for step in steps:
         rot = rot * Rotation.from_rotvec(step)
     return np.asarray(rot.as_matrix())
 

@@ -178,15 +178,27 @@ def _vo_from_table(df: pl.DataFrame) -> tuple[VOKeyframes, np.ndarray, np.ndarra
     return kf, df["scale_est"].fill_null(np.nan).to_numpy(), raw
 
 
+def command_changes(lake: Lake, log_id: str, t0: int) -> np.ndarray | None:
+    """Times (s since ``t0``) of the logged commands that changed the yaw or pitch class, where
+    the body rate may jump; None without an ``actions`` table."""
+    if not lake.has("actions", log_id):
+        return None
+    a = lake.read("actions", log_id).sort("t_ns")
+    yaw, pitch = a["yaw_class"].to_numpy(), a["pitch_class"].to_numpy()
+    changed = np.r_[False, (np.diff(yaw) != 0) | (np.diff(pitch) != 0)]
+    return np.asarray(_ns_to_s(a["t_ns"].to_numpy()[changed], t0), dtype=float)
+
+
 def compute_vo(
     lake: Lake, log_id: str, cfg: OdometryConfig, imu_t: np.ndarray, gyro: np.ndarray, t0: int
 ) -> VOKeyframes:
     """Run the gyro-aided VO over a log's down frames (streamed from the lake)."""
     k_mat = _camera_k(lake, log_id)
     r_bc = _down_r_bc(_metadata(lake, log_id), log_id)
+    jumps = command_changes(lake, log_id, t0) if cfg.vo.rate_jumps_at_commands else None
 
     def prior(a_ns: int, b_ns: int) -> np.ndarray:
-        rb = gyro_rotation(imu_t, gyro, (a_ns - t0) * 1e-9, (b_ns - t0) * 1e-9)
+        rb = gyro_rotation(imu_t, gyro, (a_ns - t0) * 1e-9, (b_ns - t0) * 1e-9, jumps)
         return np.asarray(r_bc.T @ rb @ r_bc, dtype=float)
 
     vo = VisualOdometry(k_mat, cfg.vo, rotation_prior=prior)
