@@ -51,9 +51,11 @@ def gyro_rotation(imu_t: F64, gyro: F64, t0: float, t1: float, jumps: F64 | None
     """Body rotation R_{b0 b1} from integrating the gyro over [t0, t1] (times in s), the rate
     linear between samples (trapezoid rule; holding each sample until the next lags a turn by
     half a sample: p95 error of the keyframe rotations 0.04-0.06 deg vs 0.09-0.11 on simulator
-    logs). ``jumps``: sorted times where the rate may jump (commands that changed): across a
-    sample interval holding one, the rate is the earlier sample's up to the jump and the later
-    one's after it, where the trapezoid would spread the jump over the interval."""
+    logs). ``jumps``: sorted times (s) where the rate may jump (commands that changed): in a
+    sample interval [t_i, t_i+1) holding one, the rate is sample i's up to the jump and sample
+    i+1's after it, where the trapezoid would spread the jump over the interval; a sample on a
+    jump's time reads the rate before it (the simulator's gyro does). A rate that does not jump
+    loses nothing: its two samples agree."""
     i = max(int(np.searchsorted(imu_t, t0, side="right")) - 1, 0)
     j = min(int(np.searchsorted(imu_t, t1, side="left")), len(imu_t) - 1)
     knots = [np.array([t0, t1]), imu_t[i + 1 : j]]
