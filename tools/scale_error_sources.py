@@ -4,10 +4,10 @@
 
 For every log of every lake (each must hold ``ground_truth``: simulated logs), VO is recomputed
 (the stored ``vo`` table keeps no points) and the default sonar scale (scale.vo_scales) is
-scored against the true scale of each tracked keyframe pair (evaluation.true_scales). Then the
-same estimator is run again with the VO's unit ratios (scale.pair_ratio_stats: how the units of
-neighbouring pairs are related, the chain every smoothing window is carried along) replaced by
-their true values: all of them, or only those more than 0.5 % off. The gap between the rows is
+scored against the true scale of each tracked keyframe pair (evaluation.true_scales). Then its
+smoothing (scale.smooth_vo_scales) is run again on the same estimates with the VO's unit ratios
+(scale.pair_ratio_stats: how the units of neighbouring pairs are related, the chain every
+smoothing window is carried along) replaced by their true values: all of them, or only those more than 0.5 % off. The gap between the rows is
 what the ratios cost. The ratio errors are also set against the gyro's rotation error of the
 pair (the rotation the VO takes from the gyro): a rotation error about an image axis moves every
 track alike, which the two-view geometry reads as parallax, so it scales the pair's depths.
@@ -34,7 +34,7 @@ from numpy.typing import NDArray  # noqa: E402
 from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 
 from pipelines.odometry import scale as sc  # noqa: E402
-from pipelines.odometry.config import OdometryConfig, ScaleConfig  # noqa: E402
+from pipelines.odometry.config import OdometryConfig  # noqa: E402
 from pipelines.odometry.evaluation import true_scales  # noqa: E402
 from pipelines.odometry.geometry import R_BC_DOWN  # noqa: E402
 from pipelines.odometry.run import _ns_to_s, prepare_log  # noqa: E402
@@ -42,20 +42,6 @@ from pipelines.odometry.vo import VOKeyframes  # noqa: E402
 from storage import Lake  # noqa: E402
 
 F64 = NDArray[np.float64]
-
-
-def smoothed(raw: F64, rho: F64, sig: F64, tracked: NDArray[np.bool_], cfg: ScaleConfig) -> F64:
-    """scale.vo_scales' smoothing of the raw estimates ``raw`` along the unit ratios ``rho``."""
-    keep = sc.consistent_estimates(raw, rho, cfg.reject_window, cfg.reject_tol, cfg.inlier_tol,
-                                   cfg.reject_min_support)  # fmt: skip
-    if cfg.level_ref > 0:
-        keep = sc.level_consistent(raw, rho, keep, cfg.reject_tol, cfg.level_ref,
-                                   cfg.level_persist, sig if cfg.level_sigma_gain > 0 else None,
-                                   cfg.level_sigma_gain)  # fmt: skip
-    out = sc.smooth_scales(np.where(keep, raw, np.nan), rho, cfg.horizon, cfg.statistic,
-                           cfg.inlier_tol, cfg.min_support)  # fmt: skip
-    out[~tracked] = np.nan
-    return out
 
 
 def within(est: F64, truth: F64, tracked: NDArray[np.bool_], tol: float = 0.05) -> float:
@@ -97,16 +83,13 @@ def log_report(lake: Lake, log_id: str) -> list[float]:
                     son["range_m"].to_numpy()[ok], s.max_sonar_gap_s)  # fmt: skip
     rho, sig = sc.pair_ratio_stats(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
                                    s.min_shared_tracks)  # fmt: skip
-    pts = [sc.cone_points_both_pairs(kf, k, rho) if kf.tracked[k] else kf.points[k]
-           for k in range(len(kf))]  # fmt: skip
-    raw = sc.keyframe_scales(pts, kf.tracked, r, s)
+    raw = prep.scale_raw  # the pipeline's own estimates, before smoothing
     rho_true = np.where(np.isfinite(rho), np.r_[np.nan, truth[1:] / truth[:-1]], np.nan)
     err = np.log(rho) - np.log(rho_true)
     big = np.abs(err) > 0.005
-    rows = [
-        within(prep.scale_est, truth, kf.tracked),
-        within(smoothed(raw, rho_true, sig, kf.tracked, s), truth, kf.tracked),
-        within(smoothed(raw, np.where(big, rho_true, rho), sig, kf.tracked, s), truth, kf.tracked),
+    rows = [within(prep.scale_est, truth, kf.tracked)] + [
+        within(sc.smooth_vo_scales(raw, ratios, sig, kf.tracked, s), truth, kf.tracked)
+        for ratios in (rho_true, np.where(big, rho_true, rho))
     ]
     q = rotation_parallax(kf, kf_s, gt_t, gt.select("qw", "qx", "qy", "qz").to_numpy(), gt_p, r)
     dq = np.r_[np.nan, np.diff(q)]

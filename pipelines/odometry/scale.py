@@ -42,6 +42,7 @@ __all__ = [
     "pair_ratios",
     "scale_estimate",
     "smooth_scales",
+    "smooth_vo_scales",
     "sonar_at",
     "vo_scales",
 ]
@@ -394,8 +395,22 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
         else kf.points
     )
     raw = keyframe_scales(pts, kf.tracked, range_m, cfg)
+    return raw, smooth_vo_scales(raw, rho, rho_sig, kf.tracked, cfg)
+
+
+def smooth_vo_scales(
+    raw: F64,
+    rho: F64,
+    rho_sig: F64,
+    tracked: NDArray[np.bool_],
+    cfg: ScaleConfig = ScaleConfig(),  # noqa: B008
+) -> F64:
+    """:func:`vo_scales`' smoothing of the per-keyframe estimates ``raw`` along the unit ratios
+    ``rho`` (their standard errors ``rho_sig``, :func:`pair_ratio_stats`): rejection, level
+    following, then the window's statistic; ``raw`` again if ``cfg.horizon`` <= 1. NaN where
+    not ``tracked``."""
     if cfg.horizon <= 1:
-        return raw, raw.copy()
+        return raw.copy()
     use = raw
     if cfg.reject_window > 1:
         keep = consistent_estimates(raw, rho, cfg.reject_window, cfg.reject_tol, cfg.inlier_tol,
@@ -407,5 +422,5 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
                                     cfg.level_sigma_gain)  # fmt: skip
         use = np.where(keep, raw, np.nan)
     sm = smooth_scales(use, rho, cfg.horizon, cfg.statistic, cfg.inlier_tol, cfg.min_support)
-    sm[~kf.tracked] = np.nan
-    return raw, sm
+    sm[~tracked] = np.nan
+    return sm
