@@ -63,8 +63,11 @@ def interp_rot(tq: np.ndarray, t: np.ndarray, r: np.ndarray) -> np.ndarray:
     return np.asarray(Slerp(t, Rotation.from_matrix(r))(np.clip(tq, t[0], t[-1])).as_matrix())
 
 
-def bench_vo(lake: Lake, log_id: str, n_frames: int) -> tuple[float, int, float]:
-    """(frames/s, frames, tracked fraction) of gyro-aided VO over the first n down frames."""
+def bench_vo(
+    lake: Lake, log_id: str, n_frames: int, refine_px: float | None = None
+) -> tuple[float, int, float]:
+    """(frames/s, frames, tracked fraction) of gyro-aided VO over the first n down frames;
+    ``refine_px``: the translation refinement's scale (None: the default, 0: off)."""
     imu = lake.read("imu", log_id)
     t0 = int(imu["t_ns"][0])
     imu_t = _ns_to_s(imu["t_ns"].to_numpy(), t0)
@@ -81,7 +84,10 @@ def bench_vo(lake: Lake, log_id: str, n_frames: int) -> tuple[float, int, float]
         rb = gyro_rotation(imu_t, gyro, (a - t0) * 1e-9, (b - t0) * 1e-9)
         return R_BC_DOWN.T @ rb @ R_BC_DOWN
 
-    vo = VisualOdometry(_camera_k(lake, log_id), OdometryConfig().vo, rotation_prior=prior)
+    cfg = OdometryConfig().vo
+    if refine_px is not None:
+        cfg = cfg.model_copy(update={"translation_refine_px": refine_px})
+    vo = VisualOdometry(_camera_k(lake, log_id), cfg, rotation_prior=prior)
     rows = list(zip(frames["t_ns"], frames["frame_idx"], frames["image"], strict=True))
     t1 = time.perf_counter()
     for t, i, b in rows:
@@ -104,6 +110,9 @@ def main() -> None:
     fps, n, tr = bench_vo(lake, log_id, a.vo_frames)
     print(f"VO (KLT + essential matrix, gyro rotation), 160x120 JPEG, {n} frames: {fps:.0f} "
           f"frames/s, tracked {tr:.0%} of keyframes (target >= 50: {fps / 50:.1f}x)")  # fmt: skip
+    fps0, _, _ = bench_vo(lake, log_id, a.vo_frames, refine_px=0.0)
+    print(f"  the translation refinement's cost: {fps0:.0f} frames/s without it, "
+          f"{fps / fps0:.2f}x with it (side by side)")  # fmt: skip
     if not lake.has("vo", log_id):
         print("no stored vo table: running the stage once to compute it")
         run_odometry(root, log_id=log_id)

@@ -41,6 +41,11 @@ class VOConfig(_Frozen):
     #: rate does, and the trapezoid spread each jump over a 10 ms sample interval)
     rate_jumps_at_commands: bool = True
     presolve_step_s: float = Field(1.0, gt=0)
+    #: with a gyro prior, refine the translation direction to the least Cauchy-robust Sampson
+    #: distance with this scale (px; vo.refine_translation); 0: the algebraic fit alone. On
+    #: eight 10-minute surge logs the sonar scale within 5 % went from 98.77 % to 99.39 % of
+    #: tracked keyframes (Huber 0.25 px 99.38 %, no robust loss 98.96 %, Cauchy 0.25 px 99.23 %)
+    translation_refine_px: float = Field(0.5, ge=0)
     #: recompute VO even where the lake already holds a `vo` partition for the log
     force: bool = False
 

@@ -11,8 +11,15 @@ At a keyframe: essential matrix with RANSAC (findEssentialMat) for the inliers; 
 rotation prior (the usual case) the rotation IS the gyro's and only the translation direction
 is solved (t is orthogonal to (R x1) x x2 for every inlier; the sign from cheirality), which
 removes the rotation error that otherwise biases the triangulated depths of a small-parallax
-pair; without one, recoverPose. Inliers are triangulated in the camera frame of the new
-keyframe. Each tracked pair has its own unit: ``|t_cam| = 1`` (the pair's baseline) and its
+pair; without one, recoverPose. That direction (the algebraic least squares over the epipolar
+planes) is then refined to the least robust Sampson distance (:func:`refine_translation`,
+Cauchy at ``translation_refine_px``): the algebraic fit weights every track alike, and its
+error (on a surge log p99 3.8 deg, a median 2.7 deg over a stretch of rising terrain, mostly
+toward the optical axis) tilts the pair's depths across the image; the unit ratios of scale.py
+rest on the tracks two pairs share, which lie off the image centre, so the tilt biases them.
+Refined: p99 2.3 deg, 0.8 deg over that stretch.
+
+Inliers are triangulated in the camera frame of the new keyframe. Each tracked pair has its own unit: ``|t_cam| = 1`` (the pair's baseline) and its
 points in baselines, so the metric scale of every pair comes from the sonar (no scale chaining
 of the motion, which drifted by a factor 2 over 30 keyframes on the simulator's logs); the
 points keep their track ids so that scale.py can relate the units of neighbouring pairs for
@@ -28,10 +35,19 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import least_squares
 
 from pipelines.odometry.config import VOConfig
 
-__all__ = ["VOKeyframes", "VisualOdometry", "run_vo", "decode_gray"]
+__all__ = [
+    "VOKeyframes",
+    "VisualOdometry",
+    "decode_gray",
+    "refine_translation",
+    "run_vo",
+    "sampson_distances",
+    "translation_direction",
+]
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -49,6 +65,59 @@ def decode_gray(data: bytes) -> NDArray[np.uint8]:
     if img is None:
         raise ValueError("image bytes do not decode")
     return np.asarray(img, dtype=np.uint8)
+
+
+def _skew(t: F64) -> F64:
+    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+
+
+def translation_direction(r: F64, u1: F64, u2: F64) -> F64:
+    """Unit translation (sign undetermined) of ``x_k = r x_{k-1} + t`` from correspondences
+    ``u1`` -> ``u2`` (homogeneous normalised, (n, 3)) with the rotation known: ``t`` is
+    orthogonal to every epipolar-plane normal ``(r u1) x u2``; the least-squares null vector
+    of the normalised normals."""
+    nrm = np.cross(u1 @ r.T, u2)
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
+    out: F64 = np.linalg.svd(nrm)[2][-1]
+    return out
+
+
+def sampson_distances(t: F64, r: F64, u1: F64, u2: F64) -> F64:
+    """Sampson distance (normalised image units) of each correspondence ``u1`` (camera k-1)
+    -> ``u2`` (camera k), homogeneous normalised coordinates (n, 3), under ``x_k = r x_{k-1}
+    + t``: the first-order distance to the epipolar constraint ``u2^T [t]x r u1 = 0``."""
+    e = _skew(np.asarray(t, float)) @ r
+    ex1, etx2 = u1 @ e.T, u2 @ e
+    num = np.sum(u2 * ex1, axis=1)
+    den = np.sqrt(ex1[:, 0] ** 2 + ex1[:, 1] ** 2 + etx2[:, 0] ** 2 + etx2[:, 1] ** 2)
+    out: F64 = num / np.maximum(den, 1e-12)
+    return out
+
+
+def refine_translation(t0: F64, r: F64, u1: F64, u2: F64, focal_px: float, scale_px: float) -> F64:
+    """The unit translation ``t`` (``x_k = r x_{k-1} + t``, rotation ``r`` held) that
+    minimises the Cauchy-robust sum of squared Sampson distances in pixels (``scale_px``: the loss's
+    scale), started from ``t0`` and kept on the sphere by a tangent-plane parametrisation.
+    Returns ``t0`` (normalised) where the refinement fails."""
+    t0 = np.asarray(t0, float) / np.linalg.norm(t0)
+    e1 = np.cross(t0, [1.0, 0.0, 0.0])
+    if np.linalg.norm(e1) < 0.1:
+        e1 = np.cross(t0, [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(t0, e1)
+
+    def at(ab: F64) -> F64:
+        t = t0 + ab[0] * e1 + ab[1] * e2
+        out: F64 = t / np.linalg.norm(t)
+        return out
+
+    def res(ab: F64) -> F64:
+        out: F64 = focal_px * sampson_distances(at(ab), r, u1, u2)
+        return out
+
+    sol = least_squares(res, np.zeros(2), loss="cauchy", f_scale=scale_px)
+    t = at(sol.x)
+    return t if np.all(np.isfinite(t)) else t0
 
 
 @dataclass
@@ -214,13 +283,11 @@ class VisualOdometry:
             ka = np.linalg.inv(self.k)
             u1 = (np.c_[a, np.ones(len(a))] @ ka.T)[m]
             u2 = (np.c_[b, np.ones(len(b))] @ ka.T)[m]
-            nrm = np.cross(u1 @ r.T, u2)
-            nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-12)
-            t_dir = np.linalg.svd(nrm)[2][-1]
-            tx = np.array(
-                [[0, -t_dir[2], t_dir[1]], [t_dir[2], 0, -t_dir[0]], [-t_dir[1], t_dir[0], 0]]
-            )
-            n_in, r2, t, mask2 = cv2.recoverPose(tx @ r, a, b, self.k, mask=mask.copy())
+            t_dir = translation_direction(r, u1, u2)
+            if c.translation_refine_px > 0:
+                t_dir = refine_translation(t_dir, r, u1, u2, float(self.k[0, 0]),
+                                           c.translation_refine_px)  # fmt: skip
+            n_in, r2, t, mask2 = cv2.recoverPose(_skew(t_dir) @ r, a, b, self.k, mask=mask.copy())
             ang = np.degrees(np.linalg.norm(cv2.Rodrigues(r2 @ r.T)[0]))
             if ang > c.max_rotation_disagreement_deg:
                 return None  # the twin rotation won: the data contradict the gyro
