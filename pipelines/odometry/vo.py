@@ -19,12 +19,13 @@ toward the optical axis) tilts the pair's depths across the image; the unit rati
 rest on the tracks two pairs share, which lie off the image centre, so the tilt biases them.
 Refined: p99 2.3 deg, 0.8 deg over that stretch.
 
-Inliers are triangulated in the camera frame of the new keyframe. Each tracked pair has its own unit: ``|t_cam| = 1`` (the pair's baseline) and its
-points in baselines, so the metric scale of every pair comes from the sonar (no scale chaining
-of the motion, which drifted by a factor 2 over 30 keyframes on the simulator's logs); the
-points keep their track ids so that scale.py can relate the units of neighbouring pairs for
-its smoothing window. ``tracked`` is False where the motion could not be estimated honestly (too few tracks,
-inliers or parallax): over sand VO says so.
+Inliers are triangulated in the camera frame of the new keyframe. Each tracked pair has its
+own unit: ``|t_cam| = 1`` (the pair's baseline) and its points in baselines, so the metric
+scale of every pair comes from the sonar (no scale chaining of the motion, which drifted by a
+factor 2 over 30 keyframes on the simulator's logs); the points keep their track ids so that
+scale.py can relate the units of neighbouring pairs for its smoothing window. ``tracked`` is
+False where the motion could not be estimated honestly (too few tracks, inliers or parallax):
+over sand VO says so.
 """
 
 from __future__ import annotations
@@ -96,9 +97,9 @@ def sampson_distances(t: F64, r: F64, u1: F64, u2: F64) -> F64:
 
 def refine_translation(t0: F64, r: F64, u1: F64, u2: F64, focal_px: float, scale_px: float) -> F64:
     """The unit translation ``t`` (``x_k = r x_{k-1} + t``, rotation ``r`` held) that
-    minimises the Cauchy-robust sum of squared Sampson distances in pixels (``scale_px``: the loss's
-    scale), started from ``t0`` and kept on the sphere by a tangent-plane parametrisation.
-    Returns ``t0`` (normalised) where the refinement fails."""
+    minimises the Cauchy-robust sum of squared Sampson distances in pixels (``scale_px``: the
+    loss's scale), started from ``t0`` and kept on the sphere by a tangent-plane
+    parametrisation. Returns ``t0`` (normalised) where the refinement fails."""
     t0 = np.asarray(t0, float) / np.linalg.norm(t0)
     e1 = np.cross(t0, [1.0, 0.0, 0.0])
     if np.linalg.norm(e1) < 0.1:
@@ -115,7 +116,10 @@ def refine_translation(t0: F64, r: F64, u1: F64, u2: F64, focal_px: float, scale
         out: F64 = focal_px * sampson_distances(at(ab), r, u1, u2)
         return out
 
-    sol = least_squares(res, np.zeros(2), loss="cauchy", f_scale=scale_px)
+    try:
+        sol = least_squares(res, np.zeros(2), loss="cauchy", f_scale=scale_px)
+    except (ValueError, np.linalg.LinAlgError):  # residuals not finite at the start
+        return t0
     t = at(sol.x)
     return t if np.all(np.isfinite(t)) else t0
 

@@ -70,3 +70,11 @@ def test_refinement_beats_the_algebraic_fit_on_noisy_tracks_with_drift() -> None
     e = np.array(errs)
     assert e[:, 1].mean() < 0.85 * e[:, 0].mean(), e.mean(axis=0)
     assert np.mean(e[:, 1] < e[:, 0]) > 0.6
+
+
+def test_refinement_keeps_the_start_where_it_cannot_run() -> None:
+    rng = np.random.default_rng(3)
+    r, t, u1, u2 = _scene(rng, 20)
+    u1[0, 0] = np.nan  # a broken correspondence: the residuals are not finite
+    start = np.array([0.0, 2.0, 0.0])
+    np.testing.assert_allclose(refine_translation(start, r, u1, u2, F, 0.5), [0.0, 1.0, 0.0])
