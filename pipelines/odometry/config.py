@@ -87,6 +87,11 @@ class ScaleConfig(_Frozen):
     reject_window: int = Field(30, ge=0)
     reject_tol: float = Field(0.05, gt=0)
     reject_min_support: int = Field(3, ge=1)
+    #: the rejection's reference: 'lowest' (the lowest cluster holding a third) or 'one-sided'
+    #: (the likeliest location under clean estimates 3 % apart, 30 % spoiled high, 5 % low;
+    #: scale._one_sided_location). Within 5 %: 99.49 % against 99.39 % on the eight surge logs
+    #: above, 99.36 % against 99.22 % on four held-out ones (seeds 3, 4, 5, 13)
+    reject_reference: Literal["lowest", "one-sided"] = "one-sided"
     #: then keep only the estimates within ``reject_tol`` of the level the last ``level_ref``
     #: kept estimates held, followed forwards and backwards along each linked run
     #: (scale.level_consistent; 0: off); a longer break than ``level_persist`` is a new level.

@@ -206,6 +206,29 @@ def _lowest_mode_location(c: F64, tol: float, frac: float = 1 / 3) -> tuple[floa
     return v, int(np.sum(np.abs(c - v) <= tol))
 
 
+def _one_sided_location(
+    c: F64, tol: float, sigma: float = 0.03, spoiled: float = 0.3, low: float = 0.05,
+    span: float = 1.0,
+) -> tuple[float, int]:  # fmt: skip
+    """Location of log estimates ``c`` under a model of the spoiling: an estimate is clean
+    (normal about the location, ``sigma``), spoiled (uniform over ``span`` above it, with share
+    ``spoiled``) or, rarely (share ``low``), wrong low (uniform over ``span`` below). The
+    location of the largest likelihood on a 0.002 grid, refined to the mean of the estimates
+    within ``tol``. Unlike the lowest cluster of a third, a run of clean estimates spread wider
+    than the cluster still outweighs a tight spoiled one above it: estimates below a location
+    cost it dearly. Returns (location, number of supporting estimates)."""
+    c = np.sort(np.asarray(c, dtype=float))
+    grid = np.arange(c[0] - 3 * sigma, c[-1] + 1e-9, 0.002)
+    d = c[None, :] - grid[:, None]
+    clean = np.log(1 - spoiled - low) - 0.5 * (d / sigma) ** 2 - np.log(sigma * np.sqrt(2 * np.pi))
+    high = np.where(d > 0, np.log(spoiled / span), -np.inf)
+    ll = np.logaddexp(np.logaddexp(clean, high), np.log(low / span)).sum(axis=1)
+    v = float(grid[int(np.argmax(ll))])
+    inl = c[np.abs(c - v) <= tol]
+    v = float(np.mean(inl)) if len(inl) else v
+    return v, int(np.sum(np.abs(c - v) <= tol))
+
+
 def smooth_scales(
     s_hat: F64,
     rho: F64,
@@ -224,7 +247,8 @@ def smooth_scales(
     refined to those within ``inlier_tol`` in log) or 'lowest' (the lowest cluster holding a
     third of them, :func:`_lowest_mode_location`): both robust to the runs of estimates the
     sonar spoils by ranging on a textureless rock no VO point lies on (always too high, for
-    several keyframes in a row), 'lowest' to runs of up to two thirds of the window. NaN where
+    several keyframes in a row), 'lowest' to runs of up to two thirds of the window;
+    'one-sided' (:func:`_one_sided_location`) models the spoiling instead. NaN where
     no estimate is linked or fewer than ``min_support`` estimates agree with the location.
     """
     n = len(s_hat)
@@ -243,6 +267,8 @@ def smooth_scales(
                 v, support = float(np.median(c)), len(c)
             elif statistic == "lowest":
                 v, support = _lowest_mode_location(c, inlier_tol)
+            elif statistic == "one-sided":
+                v, support = _one_sided_location(c, inlier_tol)
             else:
                 v, support = _shorth_location(c, inlier_tol)
             if support >= min_support:
@@ -257,15 +283,18 @@ def consistent_estimates(
     tol: float = 0.05,
     inlier_tol: float = 0.04,
     min_support: int = 3,
+    reference: str = "lowest",
 ) -> NDArray[np.bool_]:
     """Estimates that agree with their neighbourhood: within ``tol`` (log, about a fraction)
     of the lowest well-supported cluster of the ``window`` nearest carried estimates
-    (:func:`smooth_scales` with 'lowest': spoiled estimates are too high). Where
+    (:func:`smooth_scales` with 'lowest': spoiled estimates are too high; ``reference``
+    'one-sided': the location under a model of clean, spoiled-high and rare low estimates,
+    :func:`_one_sided_location`). Where
     that reference has fewer than ``min_support`` agreeing estimates (a short linked run) an
     estimate is kept: there is nothing to judge it against. False where ``s_hat`` is NaN.
     """
     ok = np.isfinite(s_hat) & (s_hat > 0)
-    ref = smooth_scales(s_hat, rho, window, "lowest", inlier_tol, min_support)
+    ref = smooth_scales(s_hat, rho, window, reference, inlier_tol, min_support)
     have_ref = np.isfinite(ref)
     dev = np.abs(np.log(np.where(ok & have_ref, s_hat, 1.0) / np.where(have_ref, ref, 1.0)))
     out: NDArray[np.bool_] = ok & (~have_ref | (dev <= tol))
@@ -414,7 +443,7 @@ def smooth_vo_scales(
     use = raw
     if cfg.reject_window > 1:
         keep = consistent_estimates(raw, rho, cfg.reject_window, cfg.reject_tol, cfg.inlier_tol,
-                                    cfg.reject_min_support)  # fmt: skip
+                                    cfg.reject_min_support, cfg.reject_reference)  # fmt: skip
         if cfg.level_ref > 0:
             keep = level_consistent(raw, rho, keep, cfg.reject_tol, cfg.level_ref,
                                     cfg.level_persist,

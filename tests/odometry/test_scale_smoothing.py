@@ -167,3 +167,25 @@ def test_a_spoiled_run_ending_the_linked_run_breaks_its_level() -> None:
         s_hat, drift_rho, np.isfinite(s_hat), ref_n=20, persist=100, rho_sigma=sig
     )
     assert fixed[60:100].mean() < 0.8 and widened.mean() > 0.95
+
+
+def test_one_sided_reference_prefers_spread_clean_estimates_to_a_tight_spoiled_run() -> None:
+    """Seed 6's keyframes 1483-1501 (a 10-minute surge log): a linked run of 19 whose first ten
+    estimates are spoiled and whose last nine are clean but spread over 17 %, wider than the
+    lowest-cluster reference's 8 % window. The log errors are the measured ones (carried into
+    the run's first unit). The lowest cluster of a third is the spoiled one; the one-sided model
+    keeps the clean estimates."""
+    rng = np.random.default_rng(11)
+    s_true = 1.0 / rng.uniform(0.05, 0.25, 19)
+    rho = np.r_[np.nan, s_true[1:] / s_true[:-1]]
+    spoiled = [0.181, 0.221, 0.228, 0.269, 0.202, 0.193, 0.327, 0.576, 0.242, 0.23]
+    clean = [0.019, 0.021, 0.081, 0.006, -0.062, -0.046, -0.091, -0.08, -0.052]
+    s_hat = s_true * np.exp(np.r_[spoiled, clean])
+    lowest = consistent_estimates(s_hat, rho, window=30, tol=0.05)
+    assert lowest[:10].sum() >= 5 and lowest[10:].sum() <= 1
+    one_sided = consistent_estimates(s_hat, rho, window=30, tol=0.05, reference="one-sided")
+    assert not one_sided[:10].any() and one_sided[10:].sum() >= 5
+    # with clean estimates only, both references sit at their centre
+    plain = s_true * np.exp(rng.normal(0, 0.02, 19))
+    for ref in ("lowest", "one-sided"):
+        assert consistent_estimates(plain, rho, window=30, tol=0.05, reference=ref).mean() > 0.9
