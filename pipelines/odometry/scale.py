@@ -17,8 +17,9 @@ uses a low percentile of |p| instead, which models the sensor; 'paper' keeps the
 Where the nearest terrain carries no VO point (a textureless rock) the estimate is too high,
 never too low, for as long as the rock is in the cone (10-20 keyframes, longer than the paper's
 window of 10): such estimates are invalid readings like an out-of-range one. They are found
-against a wider one-sided reference (:func:`consistent_estimates`: the lowest cluster holding
-a third of 30 carried estimates) and dropped before the paper's mean over H = 10. Where the
+against a wider one-sided reference (:func:`consistent_estimates` over 30 carried estimates:
+the likeliest location under a model of clean, spoiled-high and rare low estimates, or the
+lowest cluster holding a third of them) and dropped before the paper's mean over H = 10. Where the
 rock also ends the tracks, the spoiled estimates outnumber the clean ones in any window around
 them; :func:`level_consistent` then drops what breaks the level the linked run held before
 (and after) them.
@@ -289,9 +290,9 @@ def consistent_estimates(
     of the lowest well-supported cluster of the ``window`` nearest carried estimates
     (:func:`smooth_scales` with 'lowest': spoiled estimates are too high; ``reference``
     'one-sided': the location under a model of clean, spoiled-high and rare low estimates,
-    :func:`_one_sided_location`). Where
-    that reference has fewer than ``min_support`` agreeing estimates (a short linked run) an
-    estimate is kept: there is nothing to judge it against. False where ``s_hat`` is NaN.
+    :func:`_one_sided_location`). Where that reference has fewer than ``min_support``
+    agreeing estimates (a short linked run) an estimate is kept: there is nothing to judge it
+    against. False where ``s_hat`` is NaN.
     """
     ok = np.isfinite(s_hat) & (s_hat > 0)
     ref = smooth_scales(s_hat, rho, window, reference, inlier_tol, min_support)
