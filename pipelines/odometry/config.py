@@ -76,9 +76,9 @@ class ScaleConfig(_Frozen):
     inlier_tol: float = Field(0.04, gt=0)
     #: fewer supporting estimates in the window: no scale for that keyframe (NaN, speed prior)
     min_support: int = Field(1, ge=1)
-    #: before smoothing, drop the estimates further than ``reject_tol`` (log) from the lowest
-    #: cluster holding a third of the ``reject_window`` nearest carried estimates
-    #: (scale.consistent_estimates; 0: keep all): the sonar ranging on terrain that carries no
+    #: before smoothing, drop the estimates further than ``reject_tol`` (log) from a one-sided
+    #: reference over the ``reject_window`` nearest carried estimates (``reject_reference``;
+    #: scale.consistent_estimates; 0: keep all): the sonar ranging on terrain that carries no
     #: VO point spoils 10-20 keyframes in a row, too many for a window of 10, and always too
     #: high. Within 5 % of the true scale on 99.2 / 97.2 / 99.7 / 97.2 % of tracked keyframes
     #: (10-minute surge seeds 8, 6, 1, 2; 5-minute seeds 5, 3, 4: 98.8 / 99.4 / 97.8 %),
