@@ -7,10 +7,11 @@ For every log of every lake (each must hold ``ground_truth``: simulated logs), V
 scored against the true scale of each tracked keyframe pair (evaluation.true_scales). Then its
 smoothing (scale.smooth_vo_scales) is run again on the same estimates with the VO's unit ratios
 (scale.pair_ratio_stats: how the units of neighbouring pairs are related, the chain every
-smoothing window is carried along) replaced by their true values: all of them, or only those more than 0.5 % off. The gap between the rows is
-what the ratios cost. The ratio errors are also set against the gyro's rotation error of the
-pair (the rotation the VO takes from the gyro): a rotation error about an image axis moves every
-track alike, which the two-view geometry reads as parallax, so it scales the pair's depths.
+smoothing window is carried along) replaced by their true values: all of them, or only those
+more than 0.5 % off. The gap between the rows is what the ratios cost. The ratio errors are also
+set against the gyro's rotation error of the pair (the rotation the VO takes from the gyro): a
+rotation error about an image axis moves every track alike, which the two-view geometry reads
+as parallax, so it scales the pair's depths.
 
 Columns: ``within``: tracked keyframes within 5 % (pipeline / true ratios / only the ratios
 off by > 0.5 % made true); ``ratio err``: median |log ratio error|, share > 0.5 % and > 1 %;
