@@ -52,6 +52,9 @@ class CollectConfig(BaseModel):
     #: where terrain ahead is too steep to climb in time the expert's avoidance turn steers
     #: (``SimConfig.obstacle_shield``; logged as source 'expert'); False: none, the paper
     obstacle_shield: bool = False
+    #: the expert labels every frame the policy saw (``pipelines.sim.simulate_log(label=True)``:
+    #: a Parquet file beside each log, ``pipelines.sim.label_path``); the log keeps what ran
+    label: bool = False
     mc_samples: int | None = Field(None, ge=1)
     torch_threads: int | None = Field(1, ge=1, description="torch threads of the policy")
 
@@ -188,7 +191,7 @@ def simulate_exploration_logs(
             reset()
         path = sim.simulate_log(
             out_dir, seed=config.seed, minutes=config.minutes, policy=policy,
-            config=sim_config, run_index=run, world=w,
+            config=sim_config, run_index=run, world=w, label=config.label,
         )  # fmt: skip
         if isinstance(policy, ExploringPolicy) and policy.config.draw == "branch":
             set_action_sources(path, [h.source for h in policy.history])

@@ -1,7 +1,9 @@
 """The paper's experiments, end to end, through every stage's public entry function.
 
 Phase 1: the privileged expert swims (``pipelines.sim.simulate_log``); its logs are ingested,
-smoothed, relabelled (a lake of their own) and a behaviour-cloning policy is trained.
+smoothed, relabelled (a lake of their own) and a behaviour-cloning policy is trained; with
+``label_logs``, that policy swims, the expert labels every frame it saw, and bc is trained again
+on the expert's logs and the labelled ones (``OUT/lake_bc``; the paper's labeller).
 Phase 2: the BC policy swims with uncertainty-guided exploration (the main lake) and, for
 contrast, without (a lake of its own); both are ingested, smoothed and relabelled, and their
 diversity and collisions compared. Phase 3: the goal-conditioned policy is trained on the
@@ -26,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import polars as pl
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipelines.closedloop.collect import CollectConfig, simulate_exploration_logs
@@ -64,6 +67,9 @@ _PHASE1_FIELDS = frozenset(
      "train_overrides", "tau"}
 )  # fmt: skip
 _PHASE1_CODE = ("sim", "ingest", "odometry", "relabel", "train", "policy.py")
+#: phase 1's second round (labelled runs of the first bc) adds these fields and this code
+_LABEL_FIELDS = frozenset({"label_logs", "label_minutes", "label_fence_m"})
+_LABEL_CODE = ("closedloop/collect.py",)
 
 
 def _key(fields: dict[str, Any], code: tuple[str, ...]) -> str:
@@ -82,6 +88,14 @@ class ExperimentConfig(BaseModel):
     camera_wh: tuple[int, int] = (160, 120)
     expert_logs: int = Field(10, ge=2)
     expert_minutes: float = Field(5.0, gt=0)
+    #: phase 1's second round: the first bc swims this many runs of ``label_minutes``, the
+    #: expert labels every frame it saw (the paper's labeller, who labels the images of
+    #: earlier runs of the vehicle; DAgger), and bc is trained again on the expert's logs and
+    #: these; 0: one round, bc from the expert's own runs alone
+    label_logs: int = Field(0, ge=0)
+    label_minutes: float = Field(5.0, gt=0)
+    #: the labelled runs turn back closer than this to the world's edge (m); None: no fence
+    label_fence_m: float | None = Field(None, gt=0.0)
     explore_logs: int = Field(10, ge=2)
     explore_minutes: float = Field(5.0, gt=0)
     plain_logs: int | None = Field(None, ge=1, description="BC logs without exploration")
@@ -204,6 +218,12 @@ class ExperimentConfig(BaseModel):
         code that makes them (:data:`_PHASE1_FIELDS`, :data:`_PHASE1_CODE`)."""
         return _key(self.model_dump(mode="json", include=set(_PHASE1_FIELDS)), _PHASE1_CODE)
 
+    def label_key(self) -> str:
+        """:meth:`phase1_key` with the second round's fields and code (the labelled runs and
+        the bc trained again): a change of them keeps the expert's logs and the first bc."""
+        fields = self.model_dump(mode="json", include=set(_PHASE1_FIELDS | _LABEL_FIELDS))
+        return _key(fields, _PHASE1_CODE + _LABEL_CODE)
+
     def gc_key(self, member: int = 0) -> str:
         """:meth:`phase_key` with the gc training's own fields (and the ensemble member's
         index, from 1: member 0 keeps the key of a one-network gc)."""
@@ -282,12 +302,22 @@ def _process(
     lake: Path,
     cfg: ExperimentConfig,
     collision_cut_s: tuple[float, float] = (0.0, 0.0),
+    labels: dict[Path, Path] | None = None,
 ) -> None:
-    for p in logs:
-        _call(f"ingest of {p}", st["ingest_log"], p, lake)
+    """Ingest ``logs`` into ``lake``, smooth, relabel; ``labels`` (log -> its label file of
+    ``t_ns, yaw_class, pitch_class``) override those logs' actions (one label file of them
+    all, with their log ids, beside the lake)."""
+    ids = {p: _call(f"ingest of {p}", st["ingest_log"], p, lake).log_id for p in logs}
     _call(f"odometry on {lake}", st["run_odometry"], lake)
+    label_file = None
+    if labels:
+        label_file = lake.parent / f"{lake.name}.labels.parquet"
+        parts = [pl.read_parquet(f).with_columns(log_id=pl.lit(ids[p])) for p, f in labels.items()]
+        pl.concat(parts).write_parquet(label_file)
     join = st["JoinConfig"](collision_cut_s=collision_cut_s)
-    rc = st["RelabelConfig"](tau=cfg.tau, seed=cfg.seed, split_by="log", join=join)
+    rc = st["RelabelConfig"](
+        tau=cfg.tau, seed=cfg.seed, split_by="log", join=join, labels=label_file
+    )
     _call(f"relabel of {lake}", st["run_relabel"], lake, config=rc)
 
 
@@ -368,7 +398,37 @@ def run_experiment(
                 "val_pitch": bc.val_acc_pitch, "seconds": {"simulate": t_sim,
                 "process": t_proc, "train": time.perf_counter() - t0 - t_sim - t_proc}}  # fmt: skip
 
-    bc = _cached(out, "phase1", config.phase1_key(), phase1, log)
+    def label_round() -> dict[str, Any]:
+        """The first bc's runs labelled by the expert; bc trained again on them and on the
+        expert's own logs (``OUT/lake_bc``)."""
+        t0 = time.perf_counter()
+        collect = CollectConfig(
+            seed=config.seed, minutes=config.label_minutes, n_logs=config.label_logs,
+            first_run=200, world=config.world, explore=False, mc_samples=config.mc_samples,
+            fence_margin_m=config.label_fence_m, label=True,
+        )  # fmt: skip
+        runs = simulate_exploration_logs(
+            out / "logs" / "label", bc0["run_dir"], config=collect, sim_config=sim_cfg,
+            world=world,
+        )  # fmt: skip
+        t_sim = time.perf_counter() - t0
+        lake_bc = out / "lake_bc"
+        shutil.rmtree(lake_bc, ignore_errors=True)  # of other runs' logs: not mixed in
+        expert_logs = sorted((out / "logs" / "expert").glob("*.mcap"))
+        labels = {p: sim.label_path(p) for p in runs}
+        _process(st, [*expert_logs, *runs], lake_bc, config, labels=labels)
+        t_proc = time.perf_counter() - t0 - t_sim
+        bc = _call("bc training (labelled runs)", st["run_train"], lake_bc,
+                   out_dir=out / "runs", config=train_cfg("bc"))  # fmt: skip
+        return {"run_dir": str(bc.run_dir), "run_id": bc.run_id, "val_yaw": bc.val_acc_yaw,
+                "val_pitch": bc.val_acc_pitch, "first_round": bc0["run_id"],
+                "seconds": {**bc0["seconds"], "label_simulate": t_sim, "label_process": t_proc,
+                "label_train": time.perf_counter() - t0 - t_sim - t_proc}}  # fmt: skip
+
+    bc0 = bc = _cached(out, "phase1", config.phase1_key(), phase1, log)
+    if config.label_logs:
+        log(f"phase 1: first bc {bc0['run_id']} val yaw {bc0['val_yaw']:.2f}; labelled runs")
+        bc = _cached(out, "phase1_label", config.label_key(), label_round, log)
     secs["phase1"] = float(sum(bc["seconds"].values()))
     log(f"phase 1: bc {bc['run_id']} val yaw {bc['val_yaw']:.2f}, {bc['seconds']}")
 

@@ -4,9 +4,11 @@ sample ROS 2 MCAP logs with the topics of the lake contract (docs/conventions.md
 Public API
 ----------
 - ``simulate_log(out_dir, *, seed, minutes, preset='calm', policy=None, goals=None,
-  config=SimConfig(), run_index=0, world=None) -> Path``: write one run as an MCAP log.
+  config=SimConfig(), run_index=0, world=None, label=False) -> Path``: write one run as an
+  MCAP log (``label``: a policy's frames labelled by the expert, at ``label_path(log)``).
 - ``swim(world, *, seed, seconds, run_index=0, policy=None, goals=None, config=None, out=None,
-  n_previews=0) -> RunSummary``: the same run, returning its path, collisions and frames.
+  n_previews=0, label=False) -> RunSummary``: the same run, returning its path, collisions,
+  frames and (``label``) the expert's labels.
 - ``World(params, seed)``, ``World.from_preset(name, seed)``, ``World.from_metadata(md)``;
   ``world.height(x, y)``, ``world.is_coral(x, y)``, ``world.collides(position, radius)``,
   ``world.coral_fraction(position, R_wb, camera)``, ``world.metadata()``, ``world.top_view()``.
@@ -41,7 +43,7 @@ from pipelines.sim.config import (
 from pipelines.sim.env import GoalSequence, Observation, SensorEvent, SimEnv, StepResult
 from pipelines.sim.errors import PolicyOutputError, SimError, UnknownPresetError, WorldMetadataError
 from pipelines.sim.expert import Expert, ExpertConfig
-from pipelines.sim.logwriter import RunSummary, simulate_log, swim
+from pipelines.sim.logwriter import RunSummary, label_path, simulate_log, swim
 from pipelines.sim.preview import write_preview
 from pipelines.sim.raycast import cast_rays, cast_rays_fan, cast_rays_reference, cast_rays_steep
 from pipelines.sim.render import render
@@ -80,6 +82,7 @@ __all__ = [
     "cast_rays_reference",
     "cast_rays_steep",
     "intrinsics",
+    "label_path",
     "preset_params",
     "quaternion_wxyz",
     "render",

@@ -24,7 +24,7 @@ from pipelines.sim.expert import Expert, avoid_classes, fence_yaw_class
 from pipelines.sim.messages import TOPICS, MessageFactory
 from pipelines.sim.world import World
 
-__all__ = ["RunSummary", "log_name", "simulate_log", "swim"]
+__all__ = ["RunSummary", "label_path", "log_name", "simulate_log", "swim"]
 
 _KIND_TOPICS: dict[str, list[str]] = {}
 for _topic, (_typ, _kind) in TOPICS.items():
@@ -47,6 +47,9 @@ class RunSummary:
     altitude_m: np.ndarray  # (n,) metres above the terrain
     goals_reached: int = 0
     previews: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+    #: (n, 3) int64 rows (front-frame t_ns, yaw_class, pitch_class): the expert's label of
+    #: every frame a policy saw (``swim(label=True)``); None without a labeller
+    labels: np.ndarray | None = None
 
 
 def log_name(preset: str, seed: int, run_index: int) -> str:
@@ -115,14 +118,27 @@ def swim(
     config: SimConfig | None = None,
     out: Path | None = None,
     n_previews: int = 0,
+    label: bool = False,
 ) -> RunSummary:
     """Swim one run of ``seconds`` with the expert (``policy=None``) or ``policy``; write the
-    MCAP to ``out`` when given. Returns a summary (and ``n_previews`` (front, down) frames)."""
+    MCAP to ``out`` when given. Returns a summary (and ``n_previews`` (front, down) frames).
+
+    ``label`` (with a policy): the expert labels every front frame the policy saw with the
+    action it would take in the true state there (the paper's labeller, who assigns a yaw and
+    pitch to each image of earlier runs; its own generator, seeded by ``seed`` and
+    ``run_index``); the log still records what was executed, the labels come back in
+    :attr:`RunSummary.labels`."""
     cfg = config or SimConfig()
     env = SimEnv(world, cfg)
     obs = env.reset(seed, run_index)
     start_xy = obs.state.position[:2].copy()
     expert = Expert(world, cfg, env.rng_policy) if policy is None else None
+    labeller = (
+        Expert(world, cfg, np.random.default_rng([seed, run_index, 0x1ABE1]))
+        if label and policy is not None
+        else None
+    )
+    labels: list[tuple[int, int, int]] = []
     source = "expert" if policy is None else "policy"
     goal_seq = (
         GoalSequence(np.asarray(goals, dtype=np.float64).reshape(-1, 2), cfg.goal_reach_m)
@@ -198,6 +214,8 @@ def swim(
                     avoid = avoid_classes(world, cfg, s)
                     if avoid is not None:
                         (yc, pc), step_source = avoid, "expert"
+                if labeller is not None:
+                    labels.append((obs.t_ns, *labeller.act(s)))
             res = env.step(yc, pc, step_source)
             for ev in res.events:
                 if ev.kind == "down":
@@ -268,6 +286,7 @@ def swim(
         alt,
         0 if goal_seq is None else len(goal_seq.reached_ns),
         previews,
+        np.asarray(labels, dtype=np.int64).reshape(-1, 3) if labeller is not None else None,
     )
 
 
@@ -282,14 +301,19 @@ def simulate_log(
     config: SimConfig | None = None,
     run_index: int = 0,
     world: World | None = None,
+    label: bool = False,
 ) -> Path:
     """Write one run of ``minutes`` in the world of ``preset`` and ``seed`` to
-    ``out_dir/sim_<preset>_s<seed>_r<run>.mcap`` and return its path."""
+    ``out_dir/sim_<preset>_s<seed>_r<run>.mcap`` and return its path; with ``label`` (and a
+    policy) the expert's labels of its frames go to :func:`label_path` of it (Parquet:
+    ``t_ns``, ``yaw_class``, ``pitch_class``; written whole, then renamed)."""
     if minutes <= 0:
         raise ValueError(f"minutes must be positive, got {minutes}")
+    if label and policy is None:
+        raise ValueError("label=True needs a policy: the expert's own runs are its labels")
     w = world if world is not None else World.from_preset(preset, seed)
     out = Path(out_dir) / log_name(w.params.preset, seed, run_index)
-    swim(
+    run = swim(
         w,
         seed=seed,
         seconds=minutes * 60.0,
@@ -298,5 +322,25 @@ def simulate_log(
         goals=goals,
         config=config,
         out=out,
+        label=label,
     )
+    if run.labels is not None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        dest = label_path(out)
+        tmp = dest.with_name(dest.name + ".tmp")
+        cols = {"t_ns": pa.int64(), "yaw_class": pa.int8(), "pitch_class": pa.int8()}
+        table = pa.table(
+            {k: pa.array(run.labels[:, i], t) for i, (k, t) in enumerate(cols.items())}
+        )
+        pq.write_table(table, tmp)
+        tmp.replace(dest)
     return out
+
+
+def label_path(log: str | Path) -> Path:
+    """Where :func:`simulate_log` puts the expert's labels of the log ``log`` (its name with
+    ``.labels.parquet`` for ``.mcap``)."""
+    p = Path(log)
+    return p.with_name(p.stem + ".labels.parquet")

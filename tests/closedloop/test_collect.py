@@ -129,3 +129,49 @@ def test_shielded_steps_keep_the_expert_source(tmp_path: Path, world: object) ->
         meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
     assert meta["nav2goal.run"]["obstacle_shield"] == "true"
     assert json.loads(meta["nav2goal.run"]["collisions_json"]) == []
+
+
+def test_labelled_runs_log_what_ran_and_the_expert_labels_every_frame(
+    tmp_path: Path, world: object
+) -> None:
+    """``label``: the log keeps the diver's executed actions; beside it the expert's label of
+    every frame (at the frame's stamp), climbing where the diver meets the reef; the same run
+    gives the same labels. Through ingest, odometry and relabel the labels become the samples'
+    actions (``label_source`` 'label') and the executed ones stay the ``action_source``."""
+    import polars as pl
+    from mcap_ros2.reader import read_ros2_messages
+
+    from pipelines import sim
+    from pipelines.closedloop.experiment import ExperimentConfig, _process, _stages
+    from storage import Lake
+
+    cfg = CollectConfig(seed=3, minutes=0.5, n_logs=1, explore=False, label=True)
+    small = SMALL.model_copy(update={"render_down": True})
+    (path,) = simulate_exploration_logs(tmp_path, SureDiver(), config=cfg, sim_config=small,
+                                        world=world)  # fmt: skip
+    labels = pl.read_parquet(sim.label_path(path))
+    acts = list(read_ros2_messages(str(path), topics=["/cmd/action"]))
+    fronts = [
+        m.log_time_ns for m in read_ros2_messages(str(path), topics=["/front/image/compressed"])
+    ]
+    assert labels.height == len(acts) == 30 * 6
+    assert labels["t_ns"].to_list() == [m.log_time_ns for m in acts] == fronts
+    assert {m.ros_msg.pitch_class for m in acts} == {-2}  # what ran: the diver
+    assert labels["pitch_class"].max() > 0  # the expert climbs where the diver dives
+    (again,) = simulate_exploration_logs(tmp_path / "b", SureDiver(), config=cfg,
+                                         sim_config=small, world=world)  # fmt: skip
+    assert pl.read_parquet(sim.label_path(again)).equals(labels)
+    with pytest.raises(ValueError, match="needs a policy"):
+        sim.simulate_log(tmp_path / "c", seed=3, minutes=0.1, label=True, world=world)
+
+    lake = tmp_path / "lake"
+    _process(
+        _stages(), [path], lake, ExperimentConfig.quick(3), labels={path: sim.label_path(path)}
+    )
+    samples = Lake(lake).read("samples").sort("t_ns")
+    assert samples.height > 0.9 * labels.height
+    assert set(samples["label_source"]) == {"label"} and set(samples["action_source"]) == {"policy"}
+    joined = samples.join(labels, on="t_ns", suffix="_label")
+    assert joined.height == samples.height
+    assert (joined["pitch_class"] == joined["pitch_class_label"]).all()
+    assert (joined["yaw_class"] == joined["yaw_class_label"]).all()

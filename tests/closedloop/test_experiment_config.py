@@ -92,3 +92,19 @@ def test_phase1_key_keeps_the_bc_when_only_phase_2_changes() -> None:
     assert ev.phase1_key() == med.phase1_key()
     assert med.explore_fence_m == ExperimentConfig.scale("large").explore_fence_m == 12.0
     assert ExperimentConfig.scale("quick").explore_fence_m is None  # toy logs stay in the middle
+
+
+def test_label_round_keeps_the_expert_logs_and_first_bc() -> None:
+    """The labelled round's fields rebuild it and phase 2 (its bc drives phase 2) but keep
+    phase 1's expert logs and first bc; phase 1's fields change all three keys."""
+    med = ExperimentConfig.scale("medium").model_copy(update={"label_logs": 2})
+    for change in ({"label_logs": 3}, {"label_minutes": 1.0}, {"label_fence_m": 12.0}):
+        other = med.model_copy(update=change)
+        assert other.phase1_key() == med.phase1_key(), change
+        assert other.label_key() != med.label_key(), change
+        assert other.phase_key() != med.phase_key(), change
+    other = med.model_copy(update={"expert_minutes": 1.0})
+    assert other.phase1_key() != med.phase1_key() and other.label_key() != med.label_key()
+    ev = med.model_copy(update={"trials": 5, "explore_minutes": 1.0})
+    assert ev.label_key() == med.label_key()
+    assert ExperimentConfig().label_logs == 0  # the paper's scale: bc from the expert's runs
