@@ -14,18 +14,20 @@ import importlib
 import os
 import struct
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipelines.closedloop.config import ExplorationConfig
 from pipelines.closedloop.errors import PolicyError, SimulatorUnavailableError
 from pipelines.closedloop.exploration import ExploringPolicy
 from pipelines.closedloop.policies import GoalFreePolicy, load_trained_policy
-from pipelines.policy import Policy
+from pipelines.policy import Policy, classes_from_probs, one_hot
 
 __all__ = [
     "CollectConfig",
+    "MeanClassPolicy",
     "exploring_policy",
     "set_action_sources",
     "simulate_exploration_logs",
@@ -55,8 +57,30 @@ class CollectConfig(BaseModel):
     #: the expert labels every frame the policy saw (``pipelines.sim.simulate_log(label=True)``:
     #: a Parquet file beside each log, ``pipelines.sim.label_path``); the log keeps what ran
     label: bool = False
+    #: how the policy's distributions become the run's classes: 'sample', a seeded draw (the
+    #: simulator's rule), or 'mean', the rounded expected class, as the closed-loop episodes
+    #: drive (``EpisodeConfig.action``; after the exploration's mixing)
+    action: Literal["sample", "mean"] = "sample"
     mc_samples: int | None = Field(None, ge=1)
     torch_threads: int | None = Field(1, ge=1, description="torch threads of the policy")
+
+
+class MeanClassPolicy:
+    """Drives with the rounded expected class of ``policy``'s distributions (one-hot out, so
+    any draw from them gives that class)."""
+
+    def __init__(self, policy: Policy) -> None:
+        self.policy = policy
+
+    def reset(self) -> None:
+        reset = getattr(self.policy, "reset", None)
+        if callable(reset):
+            reset()
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        yaw, pitch = self.policy.predict(image, goal)
+        yc, pc = classes_from_probs(yaw, pitch, mean=True)
+        return one_hot(yc), one_hot(pc)
 
 
 def exploring_policy(
@@ -181,6 +205,7 @@ def simulate_exploration_logs(
     else:
         policy = policy_run
     w = world if world is not None else sim.World.from_preset(config.world, config.seed)
+    driver = MeanClassPolicy(policy) if config.action == "mean" else policy
     paths = []
     for i in range(config.n_logs):
         run = config.first_run + i
@@ -190,7 +215,7 @@ def simulate_exploration_logs(
         elif callable(reset):
             reset()
         path = sim.simulate_log(
-            out_dir, seed=config.seed, minutes=config.minutes, policy=policy,
+            out_dir, seed=config.seed, minutes=config.minutes, policy=driver,
             config=sim_config, run_index=run, world=w, label=config.label,
         )  # fmt: skip
         if isinstance(policy, ExploringPolicy) and policy.config.draw == "branch":

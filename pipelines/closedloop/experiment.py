@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import polars as pl
@@ -68,7 +68,7 @@ _PHASE1_FIELDS = frozenset(
 )  # fmt: skip
 _PHASE1_CODE = ("sim", "ingest", "odometry", "relabel", "train", "policy.py")
 #: phase 1's second round (labelled runs of the first bc) adds these fields and this code
-_LABEL_FIELDS = frozenset({"label_logs", "label_minutes", "label_fence_m"})
+_LABEL_FIELDS = frozenset({"label_logs", "label_minutes", "label_fence_m", "label_action"})
 _LABEL_CODE = ("closedloop/collect.py",)
 
 
@@ -96,6 +96,10 @@ class ExperimentConfig(BaseModel):
     label_minutes: float = Field(5.0, gt=0)
     #: the labelled runs turn back closer than this to the world's edge (m); None: no fence
     label_fence_m: float | None = Field(None, gt=0.0)
+    #: how the first bc's distributions become its classes in the labelled runs
+    #: (``CollectConfig.action``): 'mean', as the closed-loop episodes drive it, so the expert
+    #: labels the states the deployed policy meets; 'sample', a seeded draw
+    label_action: Literal["sample", "mean"] = "mean"
     explore_logs: int = Field(10, ge=2)
     explore_minutes: float = Field(5.0, gt=0)
     plain_logs: int | None = Field(None, ge=1, description="BC logs without exploration")
@@ -105,6 +109,9 @@ class ExperimentConfig(BaseModel):
     #: phase 2's runs turn away from terrain too steep to climb in time (the expert's
     #: avoidance, ``CollectConfig.obstacle_shield``); False: none, the paper
     explore_shield: bool = False
+    #: how bc's distributions become classes in phase 2's runs (``CollectConfig.action``):
+    #: 'sample', a seeded draw, or 'mean', the rounded expected class the episodes drive with
+    explore_action: Literal["sample", "mean"] = "sample"
     train_preset: str = "demo"
     #: nested overrides of the training preset, e.g. {"data": {"image_height": 48}}
     train_overrides: dict[str, Any] = Field(default_factory=dict)
@@ -405,7 +412,7 @@ def run_experiment(
         collect = CollectConfig(
             seed=config.seed, minutes=config.label_minutes, n_logs=config.label_logs,
             first_run=200, world=config.world, explore=False, mc_samples=config.mc_samples,
-            fence_margin_m=config.label_fence_m, label=True,
+            fence_margin_m=config.label_fence_m, label=True, action=config.label_action,
         )  # fmt: skip
         runs = simulate_exploration_logs(
             out / "logs" / "label", bc0["run_dir"], config=collect, sim_config=sim_cfg,
@@ -439,7 +446,7 @@ def run_experiment(
             seed=config.seed, minutes=config.explore_minutes, n_logs=config.explore_logs,
             first_run=100, world=config.world, exploration=config.exploration,
             mc_samples=config.mc_samples, fence_margin_m=config.explore_fence_m,
-            obstacle_shield=config.explore_shield,
+            obstacle_shield=config.explore_shield, action=config.explore_action,
         )  # fmt: skip
         explore_logs = simulate_exploration_logs(
             out / "logs" / "explore", bc["run_dir"], config=collect, sim_config=sim_cfg,

@@ -175,3 +175,27 @@ def test_labelled_runs_log_what_ran_and_the_expert_labels_every_frame(
     assert joined.height == samples.height
     assert (joined["pitch_class"] == joined["pitch_class_label"]).all()
     assert (joined["yaw_class"] == joined["yaw_class_label"]).all()
+
+
+def test_mean_action_drives_with_the_rounded_expected_class(tmp_path: Path, world: object) -> None:
+    """``action='mean'``: the run executes the rounded expected class of each step's
+    distributions (after the exploration's mixing), not a draw from them."""
+    from mcap_ros2.reader import read_ros2_messages
+
+    class Leaning:
+        """Yaw spread over -1..+3 (expected +1), pitch over -1..+1 (expected 0)."""
+
+        def predict(
+            self, image: np.ndarray, goal: np.ndarray | None
+        ) -> tuple[np.ndarray, np.ndarray]:
+            return np.array([0, 0, 0.2, 0.2, 0.2, 0.2, 0.2]), np.array([0, 0, 1, 1, 1, 0, 0]) / 3
+
+    small = SMALL.model_copy(update={"render_down": False})
+    logged = {}
+    for action in ("mean", "sample"):
+        cfg = CollectConfig(seed=3, minutes=0.1, n_logs=1, explore=False, action=action)
+        (path,) = simulate_exploration_logs(tmp_path / action, Leaning(), config=cfg,
+                                            sim_config=small, world=world)  # fmt: skip
+        logged[action] = [m.ros_msg for m in read_ros2_messages(str(path), topics=["/cmd/action"])]
+    assert {(m.yaw_class, m.pitch_class) for m in logged["mean"]} == {(1, 0)}
+    assert len({m.yaw_class for m in logged["sample"]}) > 2  # draws spread over the classes
