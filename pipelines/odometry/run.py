@@ -391,10 +391,9 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
         g = g.model_copy(update={"water_speed_sigma_mps": water_speed_sigma(inp, g)})
     try:
         sol = solve(inp, g, cfg.solver)
-    except RuntimeError as e:
-        raise OdometryError(
-            f"log {log_id}: solver {cfg.solver} failed: {str(e).splitlines()[0]}"
-        ) from None
+    except RuntimeError as e:  # gtsam's messages start with an empty line
+        why = next((ln.strip() for ln in str(e).splitlines() if ln.strip()), type(e).__name__)
+        raise OdometryError(f"log {log_id}: solver {cfg.solver} failed: {why}") from None
     # --- outputs -------------------------------------------------------------------------
     front = lake.scan("frames", log_id).filter(pl.col("camera") == "front").select("t_ns").collect()
     t_front = front["t_ns"].to_numpy()

@@ -72,6 +72,61 @@ def _extract(vals: gtsam.Values, n: int) -> tuple[F64, F64, F64, F64]:
     return p, r, v, b
 
 
+#: tangent dimension of each state variable of graph.py, by its symbol's letter
+_TANGENT_DIM = {"x": 6, "v": 3, "b": 6, "c": 3}
+
+
+def _pose_covariances_sparse(graph: gtsam.NonlinearFactorGraph, vals: gtsam.Values, n: int) -> F64:
+    """(n, 6, 6) marginal covariances of X(0..n-1) (gtsam's tangent order: rotation, then
+    translation) from the graph linearised at ``vals``: the diagonal blocks of the inverse
+    of J^T J, the whitened Jacobian's information, equilibrated (unit diagonal) and factored
+    by SuperLU with pivoting. The same figures as ``gtsam.Marginals`` where its Cholesky
+    works; this is for the graphs it calls indeterminate, where minutes without VO leave the
+    horizontal position metres to tens of metres loose beside centimetre depth and gyro
+    biases (a condition number near 1e15)."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    tri = np.asarray(graph.linearize(vals).sparseJacobian_())
+    rows, cols = tri[0].astype(np.int64) - 1, tri[1].astype(np.int64) - 1
+    n_cols = int(cols.max())  # the last column is the right-hand side
+    keep = cols < n_cols
+    J = sp.csc_matrix((tri[2][keep], (rows[keep], cols[keep])), shape=(int(rows.max()) + 1, n_cols))
+    H = (J.T @ J).tocsc()
+    d = 1.0 / np.sqrt(np.maximum(H.diagonal(), 1e-300))
+    lu = splu((sp.diags(d) @ H @ sp.diags(d)).tocsc())
+    # columns in the natural key order (sorted keys), each key its tangent dimension
+    offset, o = {}, 0
+    for key in sorted(vals.keys()):
+        offset[key] = o
+        o += _TANGENT_DIM[chr(gtsam.Symbol(key).chr())]
+    if o != n_cols:
+        raise RuntimeError(f"sparse marginals: {o} tangent dimensions, the Jacobian has {n_cols}")
+    out = np.zeros((n, 6, 6))
+    for a in range(0, n, 256):
+        ks = range(a, min(n, a + 256))
+        idx = np.concatenate([np.arange(offset[X(k)], offset[X(k)] + 6) for k in ks])
+        rhs = np.zeros((n_cols, idx.size))
+        rhs[idx, np.arange(idx.size)] = d[idx]
+        sol = d[:, None] * lu.solve(rhs)
+        for j, k in enumerate(ks):
+            blk = idx[6 * j : 6 * j + 6]
+            out[k] = sol[blk][:, 6 * j : 6 * j + 6]
+    return out
+
+
+def pose_covariances(graph: gtsam.NonlinearFactorGraph, vals: gtsam.Values, n: int) -> F64:
+    """(n, 6, 6) marginal covariances of X(0..n-1): ``gtsam.Marginals`` (Cholesky), or where
+    it finds the system indeterminate, :func:`_pose_covariances_sparse` (pivoted LU)."""
+    try:
+        m = gtsam.Marginals(graph, vals)
+        return np.stack([m.marginalCovariance(X(k)) for k in range(n)])
+    except RuntimeError as e:
+        if "Indeterminate" not in str(e):
+            raise
+    return _pose_covariances_sparse(graph, vals, n)
+
+
 def solve_batch(
     inp: GraphInputs, cfg: GraphConfig, *, use_vo: bool = True, marginals: bool = True
 ) -> GraphSolution:
@@ -99,9 +154,9 @@ def solve_batch(
     t2 = time.perf_counter()
     sig = np.full((inp.n, 3), np.nan)
     if marginals:
-        m = gtsam.Marginals(graph, result)
+        cov = pose_covariances(graph, result, inp.n)
         for k in range(inp.n):
-            sig[k] = _world_sigma(r[k], m.marginalCovariance(X(k)))
+            sig[k] = _world_sigma(r[k], cov[k])
     return GraphSolution(
         inp.t, p, r, v, b, sig, "batch", err0, graph.error(result), build_s, solve_s,
         time.perf_counter() - t2, graph.size(),
@@ -119,10 +174,25 @@ def _predict(
 def _incremental(
     inp: GraphInputs, cfg: GraphConfig, *, use_vo: bool, lag_s: float | None
 ) -> GraphSolution:
+    """iSAM2 (``lag_s`` None) or the fixed-lag smoother, factored by Cholesky, or where that
+    finds the system indeterminate (minutes without VO: :func:`pose_covariances`), again from
+    the start by QR (slower, as well conditioned as the problem allows)."""
+    try:
+        return _incremental_with(inp, cfg, use_vo=use_vo, lag_s=lag_s, factorization="CHOLESKY")
+    except RuntimeError as e:
+        if "Indeterminate" not in str(e):
+            raise
+    return _incremental_with(inp, cfg, use_vo=use_vo, lag_s=lag_s, factorization="QR")
+
+
+def _incremental_with(
+    inp: GraphInputs, cfg: GraphConfig, *, use_vo: bool, lag_s: float | None, factorization: str
+) -> GraphSolution:
     t0 = time.perf_counter()
     groups = build_factors(inp, cfg, use_vo=use_vo)
     build_s = time.perf_counter() - t0
     params = gtsam.ISAM2Params()
+    params.setFactorization(factorization)
     params.setRelinearizeThreshold(0.01)
     params.relinearizeSkip = 1
     smoother = (
