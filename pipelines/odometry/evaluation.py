@@ -89,7 +89,10 @@ def evaluate(
     ape.process_data((ref_a, est_a))
     dist = float(ref_a.distances[-1]) if ref_a.num_poses > 1 else 0.0
     rpe_rmse = float("nan")
-    if dist > 1.5 * rpe_delta_m:
+    # evo pairs poses rpe_delta_m apart along the estimate's path: a still estimate (VO-only
+    # where VO never tracked) has none, and its RPE stays NaN
+    est_dist = float(est_a.distances[-1]) if est_a.num_poses > 1 else 0.0
+    if min(dist, est_dist) > 1.5 * rpe_delta_m:
         rpe = metrics.RPE(
             metrics.PoseRelation.translation_part,
             delta=rpe_delta_m,

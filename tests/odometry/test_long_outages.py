@@ -1,6 +1,7 @@
-"""Marginal position sigmas: gtsam's Cholesky where it works, pivoted sparse LU where minutes
-without VO make it call the system indeterminate (the horizontal position tens of metres loose
-beside centimetre depth)."""
+"""Minutes without VO (a robot at the surface, far above the bottom): the marginal position
+sigmas come from gtsam's Cholesky where it works and from pivoted sparse LU (batch) or QR
+(iSAM2, fixed-lag) where it calls the system indeterminate (the horizontal position tens of
+metres loose beside centimetre depth); the evaluation reports a still VO-only track."""
 
 from __future__ import annotations
 
@@ -75,3 +76,17 @@ def test_incremental_solvers_survive_five_minutes_without_vo(solver: str) -> Non
         np.linalg.norm(sol.p[:, :2] - truth[:, :2], axis=1)
         <= 3 * np.hypot(*sol.sigma_p[:, :2].T) + 0.05
     )
+
+
+def test_evaluation_of_a_still_estimate_gives_no_rpe_rather_than_failing() -> None:
+    """VO-only where VO never tracked stands still: evo finds no pose pairs 10 m apart along
+    it, so its RPE is NaN while its APE is still reported (and a moving one gets both)."""
+    from pipelines.odometry.evaluation import evaluate, trajectory
+
+    t = np.arange(0.0, 100.0, 0.5)
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (len(t), 1))
+    ref = trajectory(t, np.c_[0.4 * t, np.zeros((len(t), 2))], q, "ground_truth")
+    still, _, _ = evaluate(trajectory(t, np.zeros((len(t), 3)), q, "vo_only"), ref, "vo_only")
+    assert np.isnan(still.rpe_rmse_m) and still.ape_rmse_m > 10.0
+    moving, _, _ = evaluate(trajectory(t, np.c_[0.41 * t, np.zeros((len(t), 2))], q, "p"), ref, "p")
+    assert np.isfinite(moving.rpe_rmse_m) and moving.ape_rmse_m < 1.0
