@@ -48,6 +48,7 @@ from pipelines.closedloop.replay import ReplayBackend
 from pipelines.closedloop.stats import rate_ratio
 from pipelines.configs import deep_merge
 from pipelines.version import code_version, environment
+from storage import Lake
 
 __all__ = ["SCALES", "ExperimentConfig", "ExperimentSummary", "run_experiment"]
 
@@ -199,7 +200,10 @@ class ExperimentConfig(BaseModel):
         # gc_members 3 (an ensemble of three trainings) measured on seeds 0, 2, 3: more
         # collisions than the one network on seed 2 (5 of 30 against 3) and less coral on
         # seeds 0 and 3 (1.07x against 1.32x, 1.10x against 1.14x), at three times the cost:
-        # one network
+        # one network.
+        # Phase 1's labelled round (label_logs 8 x 5 min, 2026-12-18, seed 0): the bc climbs
+        # where the expert does, but gc_clip reached 24 / 27 of 30 with 6 / 2 collisions (phase
+        # 2 sampled / driven by the rounded mean) against 29 / 1 without: off
         return m.model_copy(update={
             "expert_logs": 12, "expert_minutes": 5.0, "explore_logs": 12,
             "explore_minutes": 5.0, "plain_logs": 2, "train_overrides": over,
@@ -326,6 +330,25 @@ def _process(
         tau=cfg.tau, seed=cfg.seed, split_by="log", join=join, labels=label_file
     )
     _call(f"relabel of {lake}", st["run_relabel"], lake, config=rc)
+
+
+def _clear_experiment_lake(lake: Path, logs_root: Path) -> None:
+    """Empty ``lake`` for a rebuilt phase, when every log in it came from ``logs_root`` (this
+    experiment's); a lake holding other logs is refused, never emptied."""
+    if not lake.exists():
+        return
+    db = Lake(lake)
+    if db.has("logs"):
+        root = logs_root.resolve()
+        ours = (root.as_uri() + "/", str(root) + "/")  # source_uri is a file URI or a path
+        other = [u for u in db.read("logs")["source_uri"].to_list() if not str(u).startswith(ours)]
+        if other:
+            raise ExperimentError(
+                f"{lake} holds logs this experiment did not make (e.g. {other[0]}); a rebuilt "
+                "phase would mix them in: give the experiment an empty --lake"
+            )
+    shutil.rmtree(lake)
+    lake.mkdir(parents=True)
 
 
 def _diversity(lake: Path, horizon: int, minutes_per_log: float) -> dict[str, float]:
@@ -460,6 +483,8 @@ def run_experiment(
             world=world,
         )  # fmt: skip
         t_sim = time.perf_counter() - t0
+        for d in (lake, out / "lake_bc_plain"):  # a rebuilt phase 2 does not mix in the old
+            _clear_experiment_lake(d, out / "logs")
         _process(st, explore_logs, lake, config, config.phase2_collision_cut_s)
         _process(st, plain_logs, out / "lake_bc_plain", config, config.phase2_collision_cut_s)
         return {"seconds": {"simulate": t_sim, "process": time.perf_counter() - t0 - t_sim}}

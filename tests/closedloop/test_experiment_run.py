@@ -74,3 +74,39 @@ def test_quick_experiment_reports_every_phase_and_reruns_from_its_caches(tmp_pat
     lin4 = json.loads(s4.report.read_text())["lineage"]["gc_members"][0]
     assert lin4["data_hash"] != lin["gc_members"][0]["data_hash"]
     assert s4.runs["gc"] != s.runs["gc"] and Path(s4.runs["gc"]).parent == out / "runs"
+
+    # phase 1's labelled round: the first bc reused, its runs labelled, bc trained again on both
+    lab: list[str] = []
+    s5 = run_experiment(lake, out_dir=out, config=cfg.model_copy(update={"label_logs": 1}),
+                        log=lab.append)  # fmt: skip
+    assert sum("reusing" in m for m in lab) == 1  # phase 1; the labelled round, 2 and 3 anew
+    samples = Lake(out / "lake_bc").read("samples")
+    n_label = samples.filter(pl.col("label_source") == "label").height
+    assert 0 < n_label < samples.height  # the expert's own logs keep their actions
+    assert set(samples.filter(pl.col("label_source") == "label")["action_source"]) == {"policy"}
+    assert s5.runs["bc"] != s.runs["bc"] and Path(s5.runs["bc"]).parent == out / "runs"
+
+
+def test_a_rebuilt_phase_empties_only_a_lake_of_its_own_logs(tmp_path: Path) -> None:
+    """Before a rebuilt phase 2 the experiment's lake is emptied when all its logs came from
+    the experiment's logs folder (else the old build's logs and splits mix in); a lake holding
+    other logs is refused and left as it was."""
+    from pipelines import sim
+    from pipelines.closedloop.errors import ExperimentError
+    from pipelines.closedloop.experiment import _clear_experiment_lake
+    from pipelines.ingest import ingest_log
+    from tests.closedloop.conftest import SMALL
+
+    out = tmp_path / "out"
+    small = SMALL.model_copy(update={"render_down": False})
+    lakes = {}
+    for name, where in (("ours", out / "logs" / "explore"), ("theirs", tmp_path / "field")):
+        log = sim.simulate_log(where, seed=3, minutes=0.05, config=small)
+        ingest_log(log, tmp_path / name)
+        lakes[name] = tmp_path / name
+    _clear_experiment_lake(lakes["ours"], out / "logs")
+    assert lakes["ours"].is_dir() and not Lake(lakes["ours"]).has("logs")
+    with pytest.raises(ExperimentError, match="did not make"):
+        _clear_experiment_lake(lakes["theirs"], out / "logs")
+    assert Lake(lakes["theirs"]).has("logs")
+    _clear_experiment_lake(tmp_path / "none", out / "logs")  # nothing there: nothing to do
