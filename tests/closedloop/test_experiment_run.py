@@ -75,16 +75,22 @@ def test_quick_experiment_reports_every_phase_and_reruns_from_its_caches(tmp_pat
     assert lin4["data_hash"] != lin["gc_members"][0]["data_hash"]
     assert s4.runs["gc"] != s.runs["gc"] and Path(s4.runs["gc"]).parent == out / "runs"
 
-    # phase 1's labelled round: the first bc reused, its runs labelled, bc trained again on both
+
+@pytest.mark.slow
+def test_quick_experiment_with_the_labelled_round(tmp_path: Path) -> None:
+    """Phase 1's labelled round at the toy scale: the first bc's runs labelled by the expert,
+    bc trained again on both (its own test: the main quick test is long already)."""
+    cfg = ExperimentConfig.quick(seed=0).model_copy(update={"label_logs": 1})
+    lake, out = tmp_path / "lake", tmp_path / "out"
     lab: list[str] = []
-    s5 = run_experiment(lake, out_dir=out, config=cfg.model_copy(update={"label_logs": 1}),
-                        log=lab.append)  # fmt: skip
-    assert sum("reusing" in m for m in lab) == 1  # phase 1; the labelled round, 2 and 3 anew
+    s5 = run_experiment(lake, out_dir=out, config=cfg, log=lab.append)
+    first = json.loads((out / "cache" / "phase1.json").read_text())["value"]
+    assert any("labelled runs" in m for m in lab)
     samples = Lake(out / "lake_bc").read("samples")
     n_label = samples.filter(pl.col("label_source") == "label").height
     assert 0 < n_label < samples.height  # the expert's own logs keep their actions
     assert set(samples.filter(pl.col("label_source") == "label")["action_source"]) == {"policy"}
-    assert s5.runs["bc"] != s.runs["bc"] and Path(s5.runs["bc"]).parent == out / "runs"
+    assert s5.runs["bc"] != first["run_dir"] and Path(s5.runs["bc"]).parent == out / "runs"
 
 
 def test_a_rebuilt_phase_empties_only_a_lake_of_its_own_logs(tmp_path: Path) -> None:
