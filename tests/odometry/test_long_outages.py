@@ -11,17 +11,19 @@ import pytest
 from gtsam.symbol_shorthand import X
 
 from pipelines.odometry.config import GraphConfig
+from pipelines.odometry.graph import GraphInputs, build_factors
 from pipelines.odometry.solvers import (
     _merge,
     _pose_covariances_sparse,
-    build_factors,
     solve_batch,
 )
 from pipelines.odometry.synthetic import simulate_swim, swim_graph_inputs
 
 
-def _solved(seconds: float) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int, np.ndarray]:
-    """A swim of ``seconds`` with no VO at all, its graph solved by LM."""
+def _solved(
+    seconds: float,
+) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, GraphInputs, np.ndarray]:
+    """A swim of ``seconds`` with no VO at all: its graph solved by LM, inputs, true positions."""
     inp, truth = swim_graph_inputs(simulate_swim(seconds, seed=2), step=50, outage_s=(-1.0, 1e9))
     groups = build_factors(inp, GraphConfig())
     graph = _merge([g.factors for g in groups])
@@ -31,11 +33,12 @@ def _solved(seconds: float) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, i
     res = gtsam.LevenbergMarquardtOptimizer(
         graph, init, gtsam.LevenbergMarquardtParams()
     ).optimize()
-    return graph, res, inp.n, truth
+    return graph, res, inp, truth
 
 
 def test_sparse_marginals_are_gtsams_where_cholesky_works() -> None:
-    graph, res, n, _ = _solved(60.0)
+    graph, res, inp, _ = _solved(60.0)
+    n = inp.n
     m = gtsam.Marginals(graph, res)
     ref = np.stack([m.marginalCovariance(X(k)) for k in range(n)])
     got = _pose_covariances_sparse(graph, res, n)
@@ -45,10 +48,9 @@ def test_sparse_marginals_are_gtsams_where_cholesky_works() -> None:
 
 
 def test_five_minutes_without_vo_still_give_growing_sigmas() -> None:
-    graph, res, _, _ = _solved(300.0)
+    graph, res, inp, truth = _solved(300.0)
     with pytest.raises(RuntimeError, match="Indeterminate"):
         gtsam.Marginals(graph, res)  # why the fallback exists
-    inp, truth = swim_graph_inputs(simulate_swim(300.0, seed=2), step=50, outage_s=(-1.0, 1e9))
     sol = solve_batch(inp, GraphConfig())
     sig = sol.sigma_p
     assert np.isfinite(sig).all()
