@@ -203,7 +203,9 @@ class ExperimentConfig(BaseModel):
         # one network.
         # Phase 1's labelled round (label_logs 8 x 5 min, 2026-12-18, seed 0): the bc climbs
         # where the expert does, but gc_clip reached 24 / 27 of 30 with 6 / 2 collisions (phase
-        # 2 sampled / driven by the rounded mean) against 29 / 1 without: off
+        # 2 sampled / driven by the rounded mean) against 29 / 1 without; the mean-driven one's
+        # gc reached 8.92 of 10 on the other build's missions (6.50 without), but on seed 2 the
+        # same recipe was worse everywhere (gc 26 / 4 against 29 / 1, missions 8.67 vs 9.42): off
         return m.model_copy(update={
             "expert_logs": 12, "expert_minutes": 5.0, "explore_logs": 12,
             "explore_minutes": 5.0, "plain_logs": 2, "train_overrides": over,
