@@ -445,7 +445,7 @@ def run_experiment(
         )  # fmt: skip
         t_sim = time.perf_counter() - t0
         lake_bc = out / "lake_bc"
-        shutil.rmtree(lake_bc, ignore_errors=True)  # of other runs' logs: not mixed in
+        _clear_experiment_lake(lake_bc, out / "logs")  # an earlier round's: not mixed in
         expert_logs = sorted((out / "logs" / "expert").glob("*.mcap"))
         labels = {p: sim.label_path(p) for p in runs}
         _process(st, [*expert_logs, *runs], lake_bc, config, labels=labels)
@@ -511,7 +511,7 @@ def run_experiment(
 
         def build_gc_lake() -> dict[str, Any]:
             t0 = time.perf_counter()
-            shutil.rmtree(gc_lake, ignore_errors=True)  # built by other phases' logs: not mixed in
+            _clear_experiment_lake(gc_lake, out / "logs")  # an earlier build's: not mixed in
             logs = [
                 p for d in ("expert", "explore") for p in sorted((out / "logs" / d).glob("*.mcap"))
             ]
