@@ -7,8 +7,9 @@ For every log of every lake (each must hold ``ground_truth``: simulated logs), V
 scored against the true scale of each tracked keyframe pair (evaluation.true_scales). Then its
 smoothing (scale.smooth_vo_scales) is run again on the same estimates with the VO's unit ratios
 (scale.pair_ratio_stats: how the units of neighbouring pairs are related, the chain every
-smoothing window is carried along) replaced by their true values: all of them, or only those
-more than 0.5 % off. The gap between the rows is what the ratios cost. The ratio errors are also
+smoothing window is carried along, with the links across VO outages, scale.bridge_outages)
+replaced by their true values: all of them, or only those more than 0.5 % off (every link
+across an outage made true in both). The gap between the rows is what the ratios cost. The ratio errors are also
 set against the gyro's rotation error of the pair (the rotation the VO takes from the gyro): a
 rotation error about an image axis moves every track alike, which the two-view geometry reads
 as parallax, so it scales the pair's depths.
@@ -88,9 +89,17 @@ def log_report(lake: Lake, log_id: str) -> list[float]:
     rho_true = np.where(np.isfinite(rho), np.r_[np.nan, truth[1:] / truth[:-1]], np.nan)
     err = np.log(rho) - np.log(rho_true)
     big = np.abs(err) > 0.005
+    # the links across outages as the pipeline makes them, each made true too: a bridge's
+    # true ratio is between the tracked pairs on both sides (the untracked ones carry 1)
+    b_rho, b_sig = sc.bridge_outages(kf, rho, sig, s.min_shared_tracks, s.bridge_max_sigma)
+    last = np.maximum.accumulate(np.where(kf.tracked, np.arange(len(kf)), 0))
+    prev = np.r_[0, last[:-1]]
+    b_true = np.where(kf.tracked, truth / truth[prev], 1.0)
+    b_true = np.where(np.isfinite(b_rho) & np.isnan(rho), b_true, rho_true)
+    b_big = np.where(np.isnan(rho), True, big)
     rows = [within(prep.scale_est, truth, kf.tracked)] + [
-        within(sc.smooth_vo_scales(raw, ratios, sig, kf.tracked, s), truth, kf.tracked)
-        for ratios in (rho_true, np.where(big, rho_true, rho))
+        within(sc.smooth_vo_scales(raw, ratios, b_sig, kf.tracked, s), truth, kf.tracked)
+        for ratios in (b_true, np.where(b_big, b_true, b_rho))
     ]
     q = rotation_parallax(kf, kf_s, gt_t, gt.select("qw", "qx", "qy", "qz").to_numpy(), gt_p, r)
     dq = np.r_[np.nan, np.diff(q)]

@@ -102,6 +102,11 @@ class ScaleConfig(_Frozen):
     #: the unit ratios' errors, as a multiple of their standard error, that widen the level's
     #: tolerance across each link (0: a fixed tolerance)
     level_sigma_gain: float = Field(6.0, ge=0)
+    #: link the linked runs on both sides of a VO outage through the tracks that survive it
+    #: (scale.bridge_outages: the unit ratio from the rigid distances between those tracks'
+    #: points in the two pairs), where that ratio's standard error is at most
+    #: ``bridge_max_sigma`` (log); 0: no links across outages
+    bridge_max_sigma: float = Field(0.02, ge=0)
 
 
 class GraphConfig(_Frozen):

@@ -22,7 +22,9 @@ the likeliest location under a model of clean, spoiled-high and rare low estimat
 lowest cluster holding a third of them) and dropped before the paper's mean over H = 10. Where the
 rock also ends the tracks, the spoiled estimates outnumber the clean ones in any window around
 them; :func:`level_consistent` then drops what breaks the level the linked run held before
-(and after) them.
+(and after) them. A VO outage (untracked keyframes) ends a linked run, but tracks often survive
+it: :func:`bridge_outages` links the runs on both sides through those tracks, so a short run
+whose estimates are all spoiled is judged against its neighbours' level.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from pipelines.odometry.config import ScaleConfig
 from pipelines.odometry.vo import VOKeyframes
 
 __all__ = [
+    "bridge_outages",
     "cone_points",
     "cone_points_both_pairs",
     "consistent_estimates",
@@ -164,6 +167,54 @@ def pair_ratio_stats(
         out[k + 1] = float(np.exp(med))
         sig[k + 1] = 1.4826 * float(np.median(np.abs(lr - med))) / np.sqrt(len(lr))
     return out, sig
+
+
+def bridge_outages(
+    kf: VOKeyframes,
+    rho: F64,
+    rho_sig: F64,
+    min_shared: int = 10,
+    max_sigma: float = 0.02,
+    max_points: int = 200,
+) -> tuple[F64, F64]:
+    """``rho`` and ``rho_sig`` with the linked runs on both sides of each VO outage joined.
+
+    Where tracked pairs a and b have only untracked keyframes between them (no motion, so no
+    :func:`pair_ratio_stats` link), tracks that survive the outage are one scene point in both
+    pairs' points. Their motion across it is unknown, but the distances between two such
+    points are rigid: ``rho[b] = s_b / s_a`` is the median of the log ratios of those
+    distances (pairs among at least ``min_shared`` shared tracks, the first ``max_points`` by
+    id), kept where its standard error (the MAD over the square root of the number of tracks)
+    is at most ``max_sigma``; the untracked keyframes between get ``rho`` 1 (no estimate of
+    theirs is carried). A short run whose every sonar estimate is spoiled is then judged
+    against the levels of its neighbours. ``max_sigma`` 0: unchanged copies.
+    """
+    rho, sig = rho.copy(), rho_sig.copy()
+    if max_sigma <= 0:
+        return rho, sig
+    idx = np.flatnonzero(kf.tracked)
+    for a, b in zip(idx[:-1], idx[1:], strict=True):
+        if b == a + 1:
+            continue
+        _, ja, jb = np.intersect1d(kf.point_ids[a], kf.point_ids[b], assume_unique=True,
+                                   return_indices=True)  # fmt: skip
+        if len(ja) < min_shared:
+            continue
+        pa, pb = kf.points[a][ja[:max_points]], kf.points[b][jb[:max_points]]
+        i, j = np.triu_indices(len(pa), 1)
+        da = np.linalg.norm(pa[i] - pa[j], axis=1)
+        db = np.linalg.norm(pb[i] - pb[j], axis=1)
+        ok = (da > 0) & (db > 0)
+        if not ok.any():
+            continue
+        lr = np.log(db[ok] / da[ok])
+        med = float(np.median(lr))
+        se = 1.4826 * float(np.median(np.abs(lr - med))) / np.sqrt(len(pa))
+        if se > max_sigma:
+            continue
+        rho[a + 1 : b], sig[a + 1 : b] = 1.0, 0.0
+        rho[b], sig[b] = float(np.exp(med)), se
+    return rho, sig
 
 
 def _safe_log(x: F64) -> F64:
@@ -412,7 +463,9 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
     :func:`smooth_scales` over ``cfg.horizon`` estimates, those that disagree with a
     ``cfg.reject_window`` reference left out (:func:`consistent_estimates`; 0: none left out)
     and then those that break their linked run's level (:func:`level_consistent`, if
-    ``cfg.level_ref``); raw again if ``cfg.horizon`` <= 1. Both NaN where untracked or without an estimate.
+    ``cfg.level_ref``); raw again if ``cfg.horizon`` <= 1. The smoothing's ratios link runs
+    across VO outages where tracks survive them (:func:`bridge_outages`). Both NaN where
+    untracked or without an estimate.
     """
     rho, rho_sig = pair_ratio_stats(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
                                     cfg.min_shared_tracks)  # fmt: skip
@@ -425,6 +478,7 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
         else kf.points
     )
     raw = keyframe_scales(pts, kf.tracked, range_m, cfg)
+    rho, rho_sig = bridge_outages(kf, rho, rho_sig, cfg.min_shared_tracks, cfg.bridge_max_sigma)
     return raw, smooth_vo_scales(raw, rho, rho_sig, kf.tracked, cfg)
 
 
