@@ -9,10 +9,10 @@ smoothing (scale.smooth_vo_scales) is run again on the same estimates with the V
 (scale.pair_ratio_stats: how the units of neighbouring pairs are related, the chain every
 smoothing window is carried along, with the links across VO outages, scale.bridge_outages)
 replaced by their true values: all of them, or only those more than 0.5 % off (every link
-across an outage made true in both). The gap between the rows is what the ratios cost. The ratio errors are also
-set against the gyro's rotation error of the pair (the rotation the VO takes from the gyro): a
-rotation error about an image axis moves every track alike, which the two-view geometry reads
-as parallax, so it scales the pair's depths.
+across an outage made true in both). The gap between the rows is what the ratios cost. The
+ratio errors are also set against the gyro's rotation error of the pair (the rotation the VO
+takes from the gyro): a rotation error about an image axis moves every track alike, which the
+two-view geometry reads as parallax, so it scales the pair's depths.
 
 Columns: ``within``: tracked keyframes within 5 % (pipeline / true ratios / only the ratios
 off by > 0.5 % made true); ``ratio err``: median |log ratio error|, share > 0.5 % and > 1 %;
