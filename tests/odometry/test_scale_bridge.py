@@ -20,8 +20,8 @@ def _keyframes(baselines: np.ndarray, tracked: np.ndarray, seed: int = 0) -> VOK
     holds the points in camera k in units of its baseline; an untracked one none, but the
     scene's ids carry on (the tracks survive the outage)."""
     rng = np.random.default_rng(seed)
-    scene = np.c_[rng.uniform(-1, 2 + baselines.sum(), (400, 2)), rng.uniform(1.8, 2.2, 400)]
-    scene[:, 1] = rng.uniform(-1, 1, 400)
+    x = rng.uniform(-1, 2 + baselines.sum(), 400)  # along the track
+    scene = np.c_[x, rng.uniform(-1, 1, 400), rng.uniform(1.8, 2.2, 400)]
     cams = np.c_[np.r_[0.0, np.cumsum(baselines)], np.zeros((len(baselines) + 1, 2))]
     n = len(cams)
     pts, ids = [np.zeros((0, 3))], [np.zeros(0, np.int64)]
