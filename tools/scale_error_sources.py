@@ -96,7 +96,7 @@ def log_report(lake: Lake, log_id: str) -> list[float]:
     prev = np.r_[0, last[:-1]]
     b_true = np.where(kf.tracked, truth / truth[prev], 1.0)
     b_true = np.where(np.isfinite(b_rho) & np.isnan(rho), b_true, rho_true)
-    b_big = np.where(np.isnan(rho), True, big)
+    b_big = big | np.isnan(rho)
     rows = [within(prep.scale_est, truth, kf.tracked)] + [
         within(sc.smooth_vo_scales(raw, ratios, b_sig, kf.tracked, s), truth, kf.tracked)
         for ratios in (b_true, np.where(b_big, b_true, b_rho))

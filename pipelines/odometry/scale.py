@@ -162,11 +162,16 @@ def pair_ratio_stats(
         ok = (da > 0) & (db > 0) & (b[:, 2] > 0)
         if ok.sum() < min_shared:
             continue
-        lr = np.log(db[ok] / da[ok])
-        med = float(np.median(lr))
-        out[k + 1] = float(np.exp(med))
-        sig[k + 1] = 1.4826 * float(np.median(np.abs(lr - med))) / np.sqrt(len(lr))
+        med, se = _median_log_ratio(np.log(db[ok] / da[ok]), int(ok.sum()))
+        out[k + 1], sig[k + 1] = float(np.exp(med)), se
     return out, sig
+
+
+def _median_log_ratio(lr: F64, n: int) -> tuple[float, float]:
+    """Median of the log ratios ``lr`` and its standard error: their MAD scaled to a sigma,
+    over the square root of ``n``, the number of independent tracks behind them."""
+    med = float(np.median(lr))
+    return med, 1.4826 * float(np.median(np.abs(lr - med))) / float(np.sqrt(n))
 
 
 def bridge_outages(
@@ -207,9 +212,7 @@ def bridge_outages(
         ok = (da > 0) & (db > 0)
         if not ok.any():
             continue
-        lr = np.log(db[ok] / da[ok])
-        med = float(np.median(lr))
-        se = 1.4826 * float(np.median(np.abs(lr - med))) / np.sqrt(len(pa))
+        med, se = _median_log_ratio(np.log(db[ok] / da[ok]), len(pa))
         if se > max_sigma:
             continue
         rho[a + 1 : b], sig[a + 1 : b] = 1.0, 0.0
