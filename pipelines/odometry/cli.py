@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import typer
 from rich.console import Console
 
+if TYPE_CHECKING:
+    from pipelines.odometry.run import LogResult
+
 __all__ = ["register"]
+
+
+def _surge_text(r: LogResult) -> str:
+    """ ", surge 9.00 s (0.41 m/s)" where the graph modelled one, else nothing."""
+    if not np.isfinite(r.surge_period_s):
+        return ""
+    amp = f" ({r.surge_amplitude_mps:.2f} m/s)" if np.isfinite(r.surge_amplitude_mps) else ""
+    return f", surge {r.surge_period_s:.2f} s{amp}"
 
 
 def register(app: typer.Typer) -> None:
@@ -39,7 +50,7 @@ def register(app: typer.Typer) -> None:
             console.print(
                 f"{r.log_id}: {r.n_keyframes} keyframes (VO tracked {r.vo_tracked_frac:.0%}, "
                 f"scale from {r.scale_source}, speed-prior sigma "
-                f"{r.water_speed_sigma_mps:.2f} m/s), poses {r.n_poses_frame} frame + {r.n_poses_rate} "
+                f"{r.water_speed_sigma_mps:.2f} m/s{_surge_text(r)}), poses {r.n_poses_frame} frame + {r.n_poses_rate} "
                 f"rate, solver {r.solver}; VO {r.vo_s:.1f} s, build {r.build_s:.1f} s, "
                 f"solve {r.solve_s:.1f} s over {r.n_solves} solves (hard iron refined by "
                 f"{np.linalg.norm(r.hard_iron_correction_t) * 1e9:.0f} nT)"

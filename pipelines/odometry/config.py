@@ -130,6 +130,20 @@ class GraphConfig(_Frozen):
     water_speed_sigma_auto: bool = True
     water_speed_floor_mps: float = Field(0.05, gt=0)
     water_speed_gain: float = Field(2.0, gt=0)
+    #: model a periodic surge (wave orbital velocity) under the speed prior where the
+    #: VO-tracked water-speed residual holds one (graph.detect_surge, surge.py)
+    surge_model: bool = True
+    #: the surge's period (s) the graph models; None: detected per log (with surge_model)
+    surge_period_s: float | None = Field(None, gt=0)
+    surge_period_range_s: tuple[float, float] = (3.0, 30.0)
+    #: the least fraction of the residual's variance the sinusoid must explain
+    surge_min_explained: float = Field(0.5, ge=0, le=1)
+    #: random walk of the surge's phasor (its cos and sin amplitudes), m/s per sqrt(s)
+    surge_rw_mps: float = Field(1e-3, gt=0)
+    surge_prior_sigma_mps: float = Field(1.0, gt=0)
+    #: the residual's RMS after the surge, as measured from VO velocities, times this is the
+    #: RMS the water-speed sigma is set from (the VO's own noise inflates it)
+    surge_sigma_scale: float = Field(1.0, gt=0)
     current_rw_mps: float = Field(3e-4, gt=0, description="m/s per sqrt(s), horizontal")
     current_rw_vertical_mps: float = Field(0.01, gt=0, description="m/s per sqrt(s)")
     current_prior_sigma_mps: float = Field(0.1, gt=0)

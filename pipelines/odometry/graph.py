@@ -13,6 +13,10 @@ Factors, all built-in (no Python CustomFactor):
   in later passes; the slow walk of C(k) is the steady current. VO segments teach the graph
   the current; outages carry it on (with growing uncertainty) rather than assuming still water.
   ``current_model=False`` gives the older velocity prior with a loose isotropic sigma;
+- surge (with ``surge_period_s`` set, surge.py): a periodic water velocity
+  ``cos(w t_k) A_k + sin(w t_k) D_k`` (world x/y) joins the current under the speed prior, its
+  phasor P(k) = (A_k, D_k) a slow random walk; the factor is linear in V, C and P (gtsam's
+  JacobianFactor in a LinearContainerFactor, exact about the zero linearisation point);
 - VO: BetweenFactorPose3 of metric body motion (VO translation / sonar scale), robust noise.
 """
 
@@ -22,10 +26,11 @@ from dataclasses import dataclass, field
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, C, V, X
+from gtsam.symbol_shorthand import B, C, P, V, X
 from numpy.typing import NDArray
 
 from pipelines.odometry.config import GraphConfig
+from pipelines.odometry.surge import SurgeFit, fit_surge, surge_basis, water_speed_residual
 
 __all__ = [
     "GraphInputs",
@@ -37,6 +42,8 @@ __all__ = [
     "imu_params",
     "fast_water_speed_rms",
     "water_speed_sigma",
+    "detect_surge",
+    "resolve_speed_prior",
 ]
 
 F64 = NDArray[np.float64]
@@ -86,36 +93,63 @@ class StateFactors:
 
 def fast_water_speed_rms(inp: GraphInputs, thrust_mps: float, window: int = 61) -> float:
     """RMS (m/s) of the fast part of the horizontal water-speed residual ``v - R (u, 0, 0)``
-    over VO-tracked keyframes: ``v`` the metric VO velocity in the world frame (initial
-    attitudes), its slow part (the steady current) a running median over ``window`` tracked
-    keyframes. A surge of amplitude a gives about a / sqrt(2); still water the VO's own noise.
-    NaN with fewer than ``window`` tracked keyframes."""
-    k = np.flatnonzero(inp.vo_ok[1:]) + 1
-    if len(k) < window:
+    over VO-tracked keyframes (:func:`surge.water_speed_residual`), its slow part (the
+    steady current) a running median over ``window`` tracked keyframes. A surge of amplitude a
+    gives about a / sqrt(2); still water the VO's own noise. NaN with fewer than ``window``
+    tracked keyframes."""
+    r = water_speed_residual(inp.t, inp.vo_ok, inp.vo_t, inp.init_r, thrust_mps, window)
+    if r is None:
         return float("nan")
     from scipy.ndimage import median_filter
 
-    dt = inp.t[k] - inp.t[k - 1]
-    v = np.einsum("nij,nj->ni", inp.init_r[k - 1], inp.vo_t[k]) / dt[:, None]
-    nose = 0.5 * (inp.init_r[k - 1][:, :, 0] + inp.init_r[k][:, :, 0])
-    res = v[:, :2] - thrust_mps * nose[:, :2]
-    fast = res - median_filter(res, size=(window, 1), mode="nearest")
+    fast = r[1] - median_filter(r[1], size=(window, 1), mode="nearest")
     return float(np.sqrt(np.mean(np.sum(fast**2, axis=1))))
 
 
-def water_speed_sigma(inp: GraphInputs, cfg: GraphConfig) -> float:
+def detect_surge(inp: GraphInputs, cfg: GraphConfig) -> SurgeFit | None:
+    """The periodic surge in the VO-tracked water-speed residual (:func:`surge.fit_surge`,
+    periods within ``cfg.surge_period_range_s``), where it explains at least
+    ``cfg.surge_min_explained`` of the residual's variance; None otherwise."""
+    r = water_speed_residual(inp.t, inp.vo_ok, inp.vo_t, inp.init_r, cfg.thrust_speed_mps)
+    if r is None:
+        return None
+    fit = fit_surge(r[0], r[1], cfg.surge_period_range_s)
+    if fit is None or fit.explained < cfg.surge_min_explained:
+        return None
+    return fit
+
+
+def water_speed_sigma(inp: GraphInputs, cfg: GraphConfig, rms: float | None = None) -> float:
     """The speed prior's sigma (m/s): ``cfg.water_speed_sigma_mps``, or with
-    ``cfg.water_speed_sigma_auto`` ``water_speed_gain`` x :func:`fast_water_speed_rms` (the
-    residual is correlated over seconds, so its white-noise equivalent is larger than its
-    RMS), between ``water_speed_floor_mps`` and ``water_speed_sigma_mps``; the cap where
-    too little VO tracked to measure it."""
+    ``cfg.water_speed_sigma_auto`` ``water_speed_gain`` x the residual's RMS (``rms``, default
+    :func:`fast_water_speed_rms`; the residual is correlated over seconds, so its white-noise
+    equivalent is larger than its RMS), between ``water_speed_floor_mps`` and
+    ``water_speed_sigma_mps``; the cap where too little VO tracked to measure it."""
     cap = cfg.water_speed_sigma_mps
     if not cfg.water_speed_sigma_auto:
         return cap
-    rms = fast_water_speed_rms(inp, cfg.thrust_speed_mps)
+    if rms is None:
+        rms = fast_water_speed_rms(inp, cfg.thrust_speed_mps)
     if not np.isfinite(rms):
         return cap
     return float(np.clip(cfg.water_speed_gain * rms, cfg.water_speed_floor_mps, cap))
+
+
+def resolve_speed_prior(inp: GraphInputs, cfg: GraphConfig) -> tuple[GraphConfig, SurgeFit | None]:
+    """``cfg`` with the speed prior fixed for this log: with ``cfg.surge_model`` (and no
+    ``surge_period_s`` given) the detected surge's period (:func:`detect_surge`), and the
+    water-speed sigma (:func:`water_speed_sigma`) of the residual left after the surge."""
+    if not cfg.current_model:
+        return cfg, None
+    fit = None
+    upd: dict[str, float] = {}
+    if cfg.surge_model and cfg.surge_period_s is None:
+        fit = detect_surge(inp, cfg)
+        if fit is not None:
+            upd["surge_period_s"] = fit.period_s
+    rms = None if fit is None else fit.rms_after * cfg.surge_sigma_scale
+    upd["water_speed_sigma_mps"] = water_speed_sigma(inp, cfg, rms)
+    return cfg.model_copy(update=upd), fit
 
 
 def imu_params(cfg: GraphConfig) -> gtsam.PreintegrationCombinedParams:
@@ -195,6 +229,22 @@ def state_measurement_factors(
                 gtsam.Unit3(inp.accel_kf[k]),
             )
         )
+    if cfg.current_model and cfg.surge_period_s:
+        # v_k - c_k - cos(w t) A_k - sin(w t) D_k = R_k (u, 0, 0), linear in V, C and P
+        m = np.zeros((3, 4))
+        cs = surge_basis(inp.t[k : k + 1], cfg.surge_period_s)[0]
+        m[0, 0] = m[1, 1] = cs[0]
+        m[0, 2] = m[1, 3] = cs[1]
+        jf = gtsam.JacobianFactor(
+            V(k), np.eye(3), C(k), -np.eye(3), P(k), -m, _speed_mean(r_speed, cfg),
+            gtsam.noiseModel.Isotropic.Sigma(3, cfg.water_speed_sigma_mps),
+        )  # fmt: skip
+        lin = gtsam.Values()
+        lin.insert(V(k), np.zeros(3))
+        lin.insert(C(k), np.zeros(3))
+        lin.insert(P(k), np.zeros(4))
+        g.add(gtsam.LinearContainerFactor(jf, lin))
+        return g
     if cfg.current_model:
         # ground velocity = water velocity along the nose + current: v_k - c_k = R_k (u, 0, 0)
         g.add(
@@ -240,6 +290,13 @@ def link_factors(
                 C(k - 1), C(k), np.zeros(3), gtsam.noiseModel.Diagonal.Sigmas(sig)
             )
         )
+        if cfg.surge_period_s:
+            g.add(
+                gtsam.BetweenFactorVector(
+                    P(k - 1), P(k), np.zeros(4),
+                    gtsam.noiseModel.Isotropic.Sigma(4, cfg.surge_rw_mps * np.sqrt(dt)),
+                )
+            )  # fmt: skip
     return g
 
 
@@ -297,6 +354,13 @@ def build_factors(
                         )),
                     )
                 )  # fmt: skip
+                if cfg.surge_period_s:
+                    g.add(
+                        gtsam.PriorFactorVector(
+                            P(0), np.zeros(4),
+                            gtsam.noiseModel.Isotropic.Sigma(4, cfg.surge_prior_sigma_mps),
+                        )
+                    )  # fmt: skip
             links = gtsam.NonlinearFactorGraph()
         else:
             pim = preintegrate(params, inp.imu_t, inp.gyro, inp.accel, inp.t[k - 1], inp.t[k])
@@ -304,5 +368,7 @@ def build_factors(
             g.push_back(links)
         if cfg.current_model:
             vals.insert(C(k), np.zeros(3))
+            if cfg.surge_period_s:
+                vals.insert(P(k), np.zeros(4))
         out.append(StateFactors(k, g, vals, pim, links))
     return out

@@ -24,7 +24,7 @@ from pipelines.odometry.evaluation import (
     vo_only_track,
 )
 from pipelines.odometry.geometry import R_BC_DOWN, matrix_from_quat, quat_from_matrix
-from pipelines.odometry.graph import GraphInputs, water_speed_sigma
+from pipelines.odometry.graph import GraphInputs, resolve_speed_prior
 from pipelines.odometry.plots import plot_trajectories
 from pipelines.odometry.prepare import (
     dead_reckoning,
@@ -71,6 +71,10 @@ class LogResult:
     hard_iron_correction_t: tuple[float, float, float] = (0.0, 0.0, 0.0)
     #: graph solves run (1 + hard-iron refinement passes)
     n_solves: int = 1
+    #: the surge the graph modelled under the speed prior (graph.detect_surge): period (s)
+    #: and largest speed (m/s) where VO tracks, NaN where none was found
+    surge_period_s: float = float("nan")
+    surge_amplitude_mps: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -387,8 +391,7 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
     scale_s, scale_raw, source = prep.scale_est, prep.scale_raw, prep.vo_source
     warnings = list(prep.warnings)
     vo_r = inp.vo_r
-    if g.current_model:
-        g = g.model_copy(update={"water_speed_sigma_mps": water_speed_sigma(inp, g)})
+    g, surge = resolve_speed_prior(inp, g)
     try:
         sol = solve(inp, g, cfg.solver)
     except RuntimeError as e:  # gtsam's messages start with an empty line
@@ -426,6 +429,8 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
         prep.vo_s, sol.build_s, sol.solve_s, sol.marginals_s, prep.scale_source,
         tuple(warnings), g.water_speed_sigma_mps,
         _xyz(sol.hard_iron_correction_t), sol.n_solves,
+        g.surge_period_s or float("nan"),
+        float("nan") if surge is None else surge.amplitude_mps,
     )  # fmt: skip
 
 

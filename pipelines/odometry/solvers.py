@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, replace
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, C, V, X
+from gtsam.symbol_shorthand import B, C, P, V, X
 from numpy.typing import NDArray
 
 from pipelines.odometry.config import GraphConfig, Solver
@@ -237,6 +237,8 @@ def _incremental_with(
             vals.insert(B(k), bias)
             if cfg.current_model:
                 vals.insert(C(k), latest.atVector(C(k - 1)))
+                if cfg.surge_period_s:
+                    vals.insert(P(k), latest.atVector(P(k - 1)))
             rs = inp.init_r.copy()
             rs[k] = pose.rotation().matrix()
             factors = build_factors_for(inp, cfg, k, rs, s)
@@ -248,6 +250,8 @@ def _incremental_with(
             stamps = {X(k): inp.t[k], V(k): inp.t[k], B(k): inp.t[k]}
             if cfg.current_model:
                 stamps[C(k)] = inp.t[k]
+                if cfg.surge_period_s:
+                    stamps[P(k)] = inp.t[k]
             smoother.update(factors, vals, stamps)  # type: ignore[call-overload,arg-type]
             latest = smoother.calculateEstimate()
             while oldest < k and inp.t[k] - inp.t[oldest] >= lag_s * 0.95:
