@@ -31,6 +31,7 @@ from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 
 from pipelines.odometry.config import OdometryConfig  # noqa: E402
 from pipelines.odometry.geometry import R_BC_DOWN  # noqa: E402
+from pipelines.odometry.graph import resolve_speed_prior  # noqa: E402
 from pipelines.odometry.prepare import gyro_rotation, interp_rows  # noqa: E402
 from pipelines.odometry.run import (  # noqa: E402
     _camera_k,
@@ -133,11 +134,15 @@ def main() -> None:
     gyro_bias_presolve(pre, OdometryConfig())
     print(f"gyro-bias presolve (VO-free batch, {len(grid)} states at 1 s): "
           f"{time.perf_counter() - t3:.1f} s")  # fmt: skip
+    # the speed prior as the stage resolves it (the surge model where the log has one)
+    graph_cfg, surge = resolve_speed_prior(inp, OdometryConfig().graph)
+    period = "none" if surge is None else f"{surge.period_s:.2f} s"
+    print(f"speed prior: sigma {graph_cfg.water_speed_sigma_mps:.2f} m/s, surge {period}")
     solvers = ["batch", "fixed-lag"] + (["isam2"] if a.isam2 else [])
     base = None
     for name in solvers:
         t2 = time.perf_counter()
-        sol = solve(prep.inputs, OdometryConfig().graph, name)  # type: ignore[arg-type]
+        sol = solve(prep.inputs, graph_cfg, name)  # type: ignore[arg-type]
         wall = time.perf_counter() - t2
         base = base or sol.solve_s
         print(f"{name:9s} build {sol.build_s:.2f} s, solve {sol.solve_s:.2f} s "

@@ -135,15 +135,19 @@ def water_speed_sigma(inp: GraphInputs, cfg: GraphConfig, rms: float | None = No
     return float(np.clip(cfg.water_speed_gain * rms, cfg.water_speed_floor_mps, cap))
 
 
-def resolve_speed_prior(inp: GraphInputs, cfg: GraphConfig) -> tuple[GraphConfig, SurgeFit | None]:
+def resolve_speed_prior(
+    inp: GraphInputs, cfg: GraphConfig, *, metric_vo: bool = True
+) -> tuple[GraphConfig, SurgeFit | None]:
     """``cfg`` with the speed prior fixed for this log: with ``cfg.surge_model`` (and no
     ``surge_period_s`` given) the detected surge's period (:func:`detect_surge`), and the
-    water-speed sigma (:func:`water_speed_sigma`) of the residual left after the surge."""
+    water-speed sigma (:func:`water_speed_sigma`) of the residual left after the surge.
+    ``metric_vo`` False (the VO's scale itself taken from the speed prior): no detection, as
+    the VO's speeds then say nothing about the water's."""
     if not cfg.current_model:
         return cfg, None
     fit = None
     upd: dict[str, float] = {}
-    if cfg.surge_model and cfg.surge_period_s is None:
+    if cfg.surge_model and cfg.surge_period_s is None and metric_vo:
         fit = detect_surge(inp, cfg)
         if fit is not None:
             upd["surge_period_s"] = fit.period_s

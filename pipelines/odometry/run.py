@@ -391,7 +391,7 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
     scale_s, scale_raw, source = prep.scale_est, prep.scale_raw, prep.vo_source
     warnings = list(prep.warnings)
     vo_r = inp.vo_r
-    g, surge = resolve_speed_prior(inp, g)
+    g, surge = resolve_speed_prior(inp, g, metric_vo=prep.scale_source != "speed prior")
     try:
         sol = solve(inp, g, cfg.solver)
     except RuntimeError as e:  # gtsam's messages start with an empty line
