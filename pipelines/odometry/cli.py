@@ -95,6 +95,13 @@ def register(app: typer.Typer) -> None:
                 f"of tracked, {sc.within_5pct_estimated:.1%} of estimated; |error| median "
                 f"{100 * sc.abs_err_median:.1f} %, p95 {100 * sc.abs_err_p95:.1f} %"
             )
+            ps = ev.poses_scale
+            if ps is not None:
+                console.print(
+                    f"smoothed poses' scale vs truth: within 5 % on {ps.within_5pct_all:.1%} of "
+                    f"the tracked keyframes; |error| median {100 * ps.abs_err_median:.1f} %, "
+                    f"p95 {100 * ps.abs_err_p95:.1f} %"
+                )
             console.print(
                 f"distance {ev.metrics[0].distance_m:.1f} m; plot {ev.plot}; "
                 f"table in lake meta odometry_eval/{ev.log_id}"

@@ -479,6 +479,9 @@ class LogEval:
     plot: str
     scale: ScaleAccuracy
     alignment: str = "origin (horizontal shift to the ground truth's start; no rotation/scale)"
+    #: the smoothed poses' own scale: each tracked pair's VO units over the poses' displacement
+    #: between its keyframes (:func:`poses_scale`); None without poses
+    poses_scale: ScaleAccuracy | None = None
 
 
 @dataclass(frozen=True)
@@ -497,6 +500,18 @@ def _pose_traj(df: pl.DataFrame, t0: int, name: str) -> PoseTrajectory3D:
     )
 
 
+def poses_scale(kf_t_s: np.ndarray, t_cam: np.ndarray, poses_t_s: np.ndarray, poses_p: np.ndarray
+                ) -> np.ndarray:  # fmt: skip
+    """Scale (units per metre) of each keyframe pair that the smoothed poses imply: the pair's
+    VO translation (``t_cam``, its units) over the poses' displacement between its keyframes,
+    positions linear between the poses (times in s, world metres); row 0 NaN."""
+    c = interp_rows(kf_t_s, poses_t_s, poses_p, max_gap_s=np.inf)
+    base = np.r_[np.nan, np.linalg.norm(np.diff(c, axis=0), axis=1)]
+    units = np.linalg.norm(t_cam, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.asarray(np.where(base > 0, units / base, np.nan), dtype=float)
+
+
 def _eval_log(lake: Lake, log_id: str, out: Path, cfg: OdometryConfig) -> LogEval:
     prep = prepare_log(lake, log_id, cfg)
     t0, inp = prep.t0, prep.inputs
@@ -508,10 +523,20 @@ def _eval_log(lake: Lake, log_id: str, out: Path, cfg: OdometryConfig) -> LogEva
         source=prep.scale_source,
     )  # fmt: skip
     trajs: dict[str, PoseTrajectory3D] = {}
+    p_scale = None
     if lake.has("poses", log_id):
         poses = lake.read("poses", log_id).filter(pl.col("kind") == "rate")
         if poses.height > 1:
             trajs["poses"] = _pose_traj(poses, t0, "poses")
+            kf_s = _ns_to_s(prep.kf.t_ns, t0)
+            implied = poses_scale(
+                kf_s, prep.kf.t_cam, _ns_to_s(poses["t_ns"].to_numpy(), t0),
+                poses.select("x", "y", "z").to_numpy(),
+            )  # fmt: skip
+            p_scale = scale_accuracy(
+                kf_s, prep.kf.tracked, implied, _ns_to_s(gt_df["t_ns"].to_numpy(), t0),
+                gt_df.select("x", "y", "z").to_numpy(), source="poses",
+            )  # fmt: skip
     if lake.has("onboard_odom", log_id):
         trajs["onboard_odom"] = _pose_traj(lake.read("onboard_odom", log_id), t0, "onboard_odom")
     p_vo, q_vo = vo_only_track(
@@ -530,7 +555,7 @@ def _eval_log(lake: Lake, log_id: str, out: Path, cfg: OdometryConfig) -> LogEva
     out.mkdir(parents=True, exist_ok=True)
     plot = out / f"odometry_{log_id}.png"
     plot_trajectories(aligned, gt, plot, title=f"log {log_id}")
-    ev = LogEval(log_id, tuple(results), str(plot), scale)
+    ev = LogEval(log_id, tuple(results), str(plot), scale, poses_scale=p_scale)
     lake.write_meta(
         f"odometry_eval/{log_id}",
         {
@@ -542,6 +567,7 @@ def _eval_log(lake: Lake, log_id: str, out: Path, cfg: OdometryConfig) -> LogEva
             "pipeline_version": PIPELINE_VERSION,
             "metrics": {m.name: m.as_dict() for m in results},
             "scale_accuracy": scale.as_dict(),
+            "scale_accuracy_poses": None if p_scale is None else p_scale.as_dict(),
         },
     )
     return ev

@@ -42,6 +42,10 @@ def test_surge_log_end_to_end_acceptance(tmp_path: Path) -> None:
     sc = meta["scale_accuracy"]
     assert sc["n_tracked"] == int(sc["n_tracked"]) > 100
     assert sc["within_5pct_all"] >= WITHIN_5PCT_MIN
+    # the smoothed poses' own scale (VO units over their displacement) at least as good
+    ps = meta["scale_accuracy_poses"]
+    assert ps["source"] == "poses" and ps["n_tracked"] == sc["n_tracked"]
+    assert ps["within_5pct_all"] >= WITHIN_5PCT_MIN
     assert Path(ev.plot).stat().st_size > 10_000
 
 

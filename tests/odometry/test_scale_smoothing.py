@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pipelines.odometry.evaluation import scale_accuracy, true_scales
+from pipelines.odometry.run import poses_scale
 from pipelines.odometry.scale import (
     consistent_estimates,
     level_consistent,
@@ -115,6 +116,16 @@ def test_scale_accuracy_known_answer() -> None:
     assert a.within_5pct_estimated == pytest.approx((n - 6) / (n - 4))
     assert a.abs_err_median == pytest.approx(0.0, abs=1e-12)
     assert 0.049 <= a.abs_err_p95 <= 0.10
+
+
+def test_poses_scale_is_the_pairs_units_over_the_poses_displacement() -> None:
+    poses_t = np.linspace(0, 10, 101)  # 10 Hz poses along x at 0.3 m/s
+    poses_p = np.c_[0.3 * poses_t, np.zeros(101), np.full(101, -2.0)]
+    kf_t = np.array([0.0, 0.45, 1.0, 1.7])  # between the poses: interpolated
+    t_cam = np.array([[0.0, 0.0, 0.0], [0.0, 2.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 3.0]])
+    s = poses_scale(kf_t, t_cam, poses_t, poses_p)
+    assert np.isnan(s[0])
+    assert s[1:] == pytest.approx([2.0 / 0.135, 1.0 / 0.165, 3.0 / 0.21])
 
 
 def test_a_run_longer_than_the_window_is_rejected_before_the_paper_mean() -> None:
