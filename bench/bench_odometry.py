@@ -150,6 +150,12 @@ def main() -> None:
               f"{wall:.2f} s over {sol.n_solves} solves (hard-iron refinement: "
               f"{np.linalg.norm(sol.hard_iron_correction_t) * 1e9:.0f} nT); "
               f"batch solve target <= 60 s: {60 / base:.0f}x margin")  # fmt: skip
+    if surge is not None and base:
+        plain, _ = resolve_speed_prior(inp, OdometryConfig().graph.model_copy(
+            update={"surge_model": False}))  # fmt: skip
+        sol = solve(prep.inputs, plain, "batch")
+        print(f"batch without the surge model: solve {sol.solve_s:.2f} s; the model costs "
+              f"{base / sol.solve_s:.2f}x (side by side)")  # fmt: skip
 
 
 if __name__ == "__main__":
