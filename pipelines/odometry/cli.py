@@ -16,7 +16,7 @@ __all__ = ["register"]
 
 
 def _surge_text(r: LogResult) -> str:
-    """ ", surge 9.00 s (0.41 m/s)" where the graph modelled one, else nothing."""
+    """The summary's surge part (", surge 9.00 s (0.41 m/s)"), empty where none was modelled."""
     if not np.isfinite(r.surge_period_s):
         return ""
     amp = f" ({r.surge_amplitude_mps:.2f} m/s)" if np.isfinite(r.surge_amplitude_mps) else ""

@@ -141,9 +141,6 @@ class GraphConfig(_Frozen):
     #: random walk of the surge's phasor (its cos and sin amplitudes), m/s per sqrt(s)
     surge_rw_mps: float = Field(1e-3, gt=0)
     surge_prior_sigma_mps: float = Field(1.0, gt=0)
-    #: the residual's RMS after the surge, as measured from VO velocities, times this is the
-    #: RMS the water-speed sigma is set from (the VO's own noise inflates it)
-    surge_sigma_scale: float = Field(1.0, gt=0)
     current_rw_mps: float = Field(3e-4, gt=0, description="m/s per sqrt(s), horizontal")
     current_rw_vertical_mps: float = Field(0.01, gt=0, description="m/s per sqrt(s)")
     current_prior_sigma_mps: float = Field(0.1, gt=0)

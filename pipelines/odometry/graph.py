@@ -151,7 +151,7 @@ def resolve_speed_prior(
         fit = detect_surge(inp, cfg)
         if fit is not None:
             upd["surge_period_s"] = fit.period_s
-    rms = None if fit is None else fit.rms_after * cfg.surge_sigma_scale
+    rms = None if fit is None else fit.rms_after
     upd["water_speed_sigma_mps"] = water_speed_sigma(inp, cfg, rms)
     return cfg.model_copy(update=upd), fit
 
