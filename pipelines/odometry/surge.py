@@ -122,7 +122,8 @@ def fit_surge(
     ((n, 2) m/s at times ``t`` seconds, gaps allowed) beside a slow trend (the current:
     Legendre polynomials, one degree per ``trend_s``): a grid of frequencies spaced an eighth
     of the record's resolution, refined to a sixty-fourth around the best, then refitted
-    without the samples more than 4 robust sigmas off (VO pairs whose geometry failed). None
+    without the samples more than six times the median residual off (VO pairs whose geometry
+    failed). None
     with fewer than 10 samples or a record shorter than two of the shortest periods."""
     if len(t) < 10:
         return None
@@ -136,8 +137,8 @@ def fit_surge(
     df = 1.0 / (8.0 * span)
     freqs = np.arange(1.0 / hi, 1.0 / lo + df, df)
     period = float("nan")
-    for _ in range(2):
-        ex, _c = _explained(t, res, trend, keep, 1.0 / freqs)
+    for it in range(2):
+        ex, _ = _explained(t, res, trend, keep, 1.0 / freqs)
         f0 = freqs[int(np.argmax(ex))]
         fine = np.linspace(f0 - df, f0 + df, 17)
         fine = fine[(fine >= 1.0 / hi) & (fine <= 1.0 / lo)]
@@ -145,8 +146,9 @@ def fit_surge(
         i = int(np.argmax(ex2))
         period = float(1.0 / fine[i])
         _, after = _lsq(np.column_stack([trend, surge_basis(t, period)]), res, keep)
-        norm = np.linalg.norm(after, axis=1)
-        keep = norm <= 4.0 * 1.4826 * float(np.median(norm))
+        if it == 0:  # refit without the pairs whose geometry failed
+            norm = np.linalg.norm(after, axis=1)
+            keep = norm <= 6.0 * float(np.median(norm))
     _, base = _lsq(trend, res, keep)
     return SurgeFit(
         period_s=period,
