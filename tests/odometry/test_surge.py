@@ -53,6 +53,15 @@ def test_fit_finds_the_surges_period_and_amplitude(
     assert np.sqrt(np.mean(np.sum((s - truth) ** 2, axis=1))) < 0.1 * amp
 
 
+def _inputs(
+    seconds: float, current_amp: float, outage: tuple[float, float] | None
+) -> tuple[GraphInputs, np.ndarray]:
+    """A synthetic swim (keyframes at 2.5 Hz) in a surge of ``current_amp`` m/s and 12 s, VO
+    lost within ``outage`` (s)."""
+    s = simulate_swim(seconds, seed=5, current_amp=current_amp, current_period_s=12.0)
+    return swim_graph_inputs(s, step=40, outage_s=outage)
+
+
 def test_still_water_has_no_surge() -> None:
     t, noise = _samples(3)
     fit = fit_surge(t, noise * 3.0)
@@ -61,13 +70,6 @@ def test_still_water_has_no_surge() -> None:
     cfg, found = resolve_speed_prior(still, GraphConfig())
     assert found is None and cfg.surge_period_s is None
     assert cfg.water_speed_sigma_mps == pytest.approx(GraphConfig().water_speed_floor_mps)
-
-
-def _inputs(
-    seconds: float, current_amp: float, outage: tuple[float, float] | None
-) -> tuple[GraphInputs, np.ndarray]:
-    s = simulate_swim(seconds, seed=5, current_amp=current_amp, current_period_s=12.0)
-    return swim_graph_inputs(s, step=40, outage_s=outage)
 
 
 def _outage_error(inp: GraphInputs, truth: np.ndarray, cfg: GraphConfig, solver: str) -> float:
