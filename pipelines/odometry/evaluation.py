@@ -29,6 +29,7 @@ from pipelines.odometry.prepare import gyro_rotation, interp_rows
 __all__ = [
     "ScaleAccuracy",
     "TrajectoryMetrics",
+    "poses_scale",
     "scale_accuracy",
     "trajectory",
     "evaluate",
@@ -168,14 +169,28 @@ class ScaleAccuracy:
         return asdict(self)
 
 
+def _pair_scales(units: F64 | float, kf_t_s: F64, traj_t_s: F64, traj_p: F64) -> F64:
+    """``units`` over each keyframe pair's displacement k-1 -> k along a trajectory (positions
+    linear between its samples; times in s, world metres); row 0 NaN, NaN where it stood."""
+    c = interp_rows(kf_t_s, traj_t_s, traj_p, max_gap_s=np.inf)
+    base = np.r_[np.nan, np.linalg.norm(np.diff(c, axis=0), axis=1)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out: F64 = np.where(base > 0, units / base, np.nan)
+    return out
+
+
 def true_scales(kf_t_s: F64, gt_t_s: F64, gt_p: F64) -> F64:
     """1 / true baseline (1/m) of each keyframe pair k-1 -> k (row 0 NaN); positions linear
     between ground-truth samples (times in s, positions world metres)."""
-    c = interp_rows(kf_t_s, gt_t_s, gt_p, max_gap_s=np.inf)
-    base = np.r_[np.nan, np.linalg.norm(np.diff(c, axis=0), axis=1)]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out: F64 = np.where(base > 0, 1.0 / base, np.nan)
-    return out
+    return _pair_scales(1.0, kf_t_s, gt_t_s, gt_p)
+
+
+def poses_scale(kf_t_s: F64, t_cam: F64, poses_t_s: F64, poses_p: F64) -> F64:
+    """Scale (units per metre) of each keyframe pair that the smoothed poses imply: the pair's
+    VO translation (``t_cam``, its units) over the poses' displacement between its keyframes,
+    positions linear between the poses (times in s, world metres); row 0 NaN."""
+    units = np.asarray(np.linalg.norm(t_cam, axis=1), dtype=np.float64)
+    return _pair_scales(units, kf_t_s, poses_t_s, poses_p)
 
 
 def scale_accuracy(

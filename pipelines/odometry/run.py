@@ -19,6 +19,7 @@ from pipelines.odometry.evaluation import (
     ScaleAccuracy,
     TrajectoryMetrics,
     evaluate,
+    poses_scale,
     scale_accuracy,
     trajectory,
     vo_only_track,
@@ -480,7 +481,7 @@ class LogEval:
     scale: ScaleAccuracy
     alignment: str = "origin (horizontal shift to the ground truth's start; no rotation/scale)"
     #: the smoothed poses' own scale: each tracked pair's VO units over the poses' displacement
-    #: between its keyframes (:func:`poses_scale`); None without poses
+    #: between its keyframes (:func:`evaluation.poses_scale`); None without poses
     poses_scale: ScaleAccuracy | None = None
 
 
@@ -498,18 +499,6 @@ def _pose_traj(df: pl.DataFrame, t0: int, name: str) -> PoseTrajectory3D:
         df.select("qw", "qx", "qy", "qz").to_numpy(),
         name,
     )
-
-
-def poses_scale(kf_t_s: np.ndarray, t_cam: np.ndarray, poses_t_s: np.ndarray, poses_p: np.ndarray
-                ) -> np.ndarray:  # fmt: skip
-    """Scale (units per metre) of each keyframe pair that the smoothed poses imply: the pair's
-    VO translation (``t_cam``, its units) over the poses' displacement between its keyframes,
-    positions linear between the poses (times in s, world metres); row 0 NaN."""
-    c = interp_rows(kf_t_s, poses_t_s, poses_p, max_gap_s=np.inf)
-    base = np.r_[np.nan, np.linalg.norm(np.diff(c, axis=0), axis=1)]
-    units = np.linalg.norm(t_cam, axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.asarray(np.where(base > 0, units / base, np.nan), dtype=float)
 
 
 def _eval_log(lake: Lake, log_id: str, out: Path, cfg: OdometryConfig) -> LogEval:

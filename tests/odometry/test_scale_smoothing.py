@@ -7,8 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipelines.odometry.evaluation import scale_accuracy, true_scales
-from pipelines.odometry.run import poses_scale
+from pipelines.odometry.evaluation import poses_scale, scale_accuracy, true_scales
 from pipelines.odometry.scale import (
     consistent_estimates,
     level_consistent,
