@@ -1,5 +1,6 @@
 """Odometry benchmark on a REAL 10-minute simulator log (surge preset): VO frames/s on the log's
-160x120 down frames (JPEG decode included), graph build and solve wall time per solver.
+160x120 down frames (JPEG decode included; the opt-in bundle refinement beside it), graph build
+and solve wall time per solver.
 
     .venv/bin/python bench/bench_odometry.py [--lake DIR] [--vo-frames N] [--isam2]
 
@@ -29,6 +30,7 @@ import numpy as np  # noqa: E402
 import polars as pl  # noqa: E402
 from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 
+from pipelines.odometry.bundle import refine_keyframes  # noqa: E402
 from pipelines.odometry.config import OdometryConfig  # noqa: E402
 from pipelines.odometry.geometry import R_BC_DOWN  # noqa: E402
 from pipelines.odometry.graph import resolve_speed_prior  # noqa: E402
@@ -65,10 +67,11 @@ def interp_rot(tq: np.ndarray, t: np.ndarray, r: np.ndarray) -> np.ndarray:
 
 
 def bench_vo(
-    lake: Lake, log_id: str, n_frames: int, refine_px: float | None = None
-) -> tuple[float, int, float]:
-    """(frames/s, frames, tracked fraction) of gyro-aided VO over the first n down frames;
-    ``refine_px``: the translation refinement's scale (None: the default, 0: off)."""
+    lake: Lake, log_id: str, n_frames: int, refine_px: float | None = None, bundle_window: int = 0
+) -> tuple[float, int, float, float]:
+    """(frames/s, frames, tracked fraction, bundle refinement s) of gyro-aided VO over the
+    first n down frames, the opt-in bundle refinement (``bundle_window`` >= 3) included in the
+    frames/s; ``refine_px``: the translation refinement's scale (None: the default, 0: off)."""
     imu = lake.read("imu", log_id)
     t0 = int(imu["t_ns"][0])
     imu_t = _ns_to_s(imu["t_ns"].to_numpy(), t0)
@@ -85,7 +88,7 @@ def bench_vo(
         rb = gyro_rotation(imu_t, gyro, (a - t0) * 1e-9, (b - t0) * 1e-9)
         return R_BC_DOWN.T @ rb @ R_BC_DOWN
 
-    cfg = OdometryConfig().vo
+    cfg = OdometryConfig().vo.model_copy(update={"bundle_window": bundle_window})
     if refine_px is not None:
         cfg = cfg.model_copy(update={"translation_refine_px": refine_px})
     vo = VisualOdometry(_camera_k(lake, log_id), cfg, rotation_prior=prior)
@@ -93,8 +96,11 @@ def bench_vo(
     t1 = time.perf_counter()
     for t, i, b in rows:
         vo.push(int(t), int(i), decode_gray(b))
-    wall = time.perf_counter() - t1
-    return len(rows) / wall, len(rows), float(vo.result().tracked.mean())
+    t2 = time.perf_counter()
+    kf = refine_keyframes(vo.result(), _camera_k(lake, log_id), cfg.bundle_window,
+                          cfg.bundle_cauchy_px)  # fmt: skip
+    t3 = time.perf_counter()
+    return len(rows) / (t3 - t1), len(rows), float(kf.tracked.mean()), t3 - t2
 
 
 def main() -> None:
@@ -108,10 +114,13 @@ def main() -> None:
     log_id = sorted(lake.keys("imu"))[0]
     minutes = (lake.read("imu", log_id)["t_ns"][-1] - lake.read("imu", log_id)["t_ns"][0]) / 6e10
     print(f"lake {root}, log {log_id}: {minutes:.1f} min")
-    fps, n, tr = bench_vo(lake, log_id, a.vo_frames)
+    fps, n, tr, _ = bench_vo(lake, log_id, a.vo_frames)
     print(f"VO (KLT + essential matrix, gyro rotation), 160x120 JPEG, {n} frames: {fps:.0f} "
           f"frames/s, tracked {tr:.0%} of keyframes (target >= 50: {fps / 50:.1f}x)")  # fmt: skip
-    fps0, _, _ = bench_vo(lake, log_id, a.vo_frames, refine_px=0.0)
+    fps_ba, _, _, ba_s = bench_vo(lake, log_id, a.vo_frames, bundle_window=5)
+    print(f"  with the opt-in bundle refinement (bundle_window 5): {fps_ba:.0f} frames/s, "
+          f"{fps / fps_ba:.2f}x slower (side by side), the refinement {ba_s:.1f} s")  # fmt: skip
+    fps0, _, _, _ = bench_vo(lake, log_id, a.vo_frames, refine_px=0.0)
     print(f"  the translation refinement's cost: {fps0:.0f} frames/s without it, "
           f"{fps / fps0:.2f}x with it (side by side)")  # fmt: skip
     if not lake.has("vo", log_id):

@@ -46,6 +46,15 @@ class VOConfig(_Frozen):
     #: eight 10-minute surge logs the sonar scale within 5 % went from 98.77 % to 99.39 % of
     #: tracked keyframes (Huber 0.25 px 99.38 %, no robust loss 98.96 %, Cauchy 0.25 px 99.23 %)
     translation_refine_px: float = Field(0.5, ge=0)
+    #: keyframes of the known-rotation bundle adjustment each tracked pair is re-solved in
+    #: (bundle.py; centred where its linked run allows); below 3 (the default): the two-view
+    #: pairs alone. Opt-in: on eleven 10-minute surge logs a window of 5 brought single
+    #: pairs' sonar estimates nearer the truth but left the smoothed scale within 5 % where
+    #: it was (15,281 against 15,276 of 15,339 tracked keyframes; 4 and 7 keyframes: 15,274 /
+    #: 15,275), docs/odometry.md "A windowed bundle adjustment"; it costs about 15 s a log
+    bundle_window: int = Field(0, ge=0)
+    #: the bundle adjustment's Cauchy scale on the reprojection error (px)
+    bundle_cauchy_px: float = Field(1.0, gt=0)
     #: recompute VO even where the lake already holds a `vo` partition for the log
     force: bool = False
 

@@ -13,6 +13,7 @@ import numpy as np
 import polars as pl
 from evo.core.trajectory import PoseTrajectory3D
 
+from pipelines.odometry.bundle import refine_keyframes
 from pipelines.odometry.config import OdometryConfig
 from pipelines.odometry.errors import OdometryError
 from pipelines.odometry.evaluation import (
@@ -215,7 +216,8 @@ def compute_vo(
         ):  # fmt: skip
             if cam == "down":
                 vo.push(int(t_ns), int(idx), decode_gray(img))
-    return vo.result()
+    return refine_keyframes(vo.result(), k_mat, cfg.vo.bundle_window, cfg.vo.bundle_cauchy_px,
+                            min_shared=cfg.scale.min_shared_tracks)  # fmt: skip
 
 
 def _down_r_bc(meta: dict[str, Any], log_id: str) -> np.ndarray:

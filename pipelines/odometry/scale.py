@@ -472,6 +472,8 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
     """
     rho, rho_sig = pair_ratio_stats(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
                                     cfg.min_shared_tracks)  # fmt: skip
+    if kf.ratio_sigma is not None:
+        rho_sig = np.where(np.isfinite(kf.ratio_sigma), kf.ratio_sigma, rho_sig)
     pts = (
         [
             cone_points_both_pairs(kf, k, rho) if kf.tracked[k] else kf.points[k]

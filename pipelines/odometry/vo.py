@@ -23,9 +23,11 @@ Inliers are triangulated in the camera frame of the new keyframe. Each tracked p
 own unit: ``|t_cam| = 1`` (the pair's baseline) and its points in baselines, so the metric
 scale of every pair comes from the sonar (no scale chaining of the motion, which drifted by a
 factor 2 over 30 keyframes on the simulator's logs); the points keep their track ids so that
-scale.py can relate the units of neighbouring pairs for its smoothing window. ``tracked`` is
-False where the motion could not be estimated honestly (too few tracks, inliers or parallax):
-over sand VO says so.
+scale.py can relate the units of neighbouring pairs for its smoothing window, and every live
+track's pixel position can be kept per keyframe for bundle.py, which re-solves each pair inside
+a window of its neighbours (opt-in: ``VOConfig.bundle_window``) before the sonar scale.
+``tracked`` is False where the motion could not be estimated honestly (too few tracks, inliers
+or parallax): over sand VO says so.
 """
 
 from __future__ import annotations
@@ -145,6 +147,15 @@ class VOKeyframes:
     #: track id of each row of ``points[k]`` (a track keeps its id across keyframes, so the
     #: points of pairs k and k+1 with one id are one scene point seen in both units)
     point_ids: list[I64] = field(default_factory=list)
+    #: every live track at keyframe k (ids, and pixel positions (n, 2) in its image): the
+    #: observations a multi-view refinement (bundle.py) solves over; kept only where
+    #: ``VOConfig.bundle_window`` asks for one (empty lists otherwise)
+    obs_ids: list[I64] = field(default_factory=list)
+    obs_px: list[F64] = field(default_factory=list)
+    #: standard errors of the log unit ratios to use instead of the points' own scatter
+    #: (bundle.py sets the two-view pairs': neighbouring windows share their observations, so
+    #: the refined points' scatter understates the ratios' error); None: the points' own
+    ratio_sigma: F64 | None = None
 
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
@@ -171,6 +182,7 @@ class VisualOdometry:
         self._segment = -1
         self._last_tracked = False
         self._rows: list[tuple[int, int, bool, int, int, int, F64, F64, F64, I64]] = []
+        self._obs: list[tuple[I64, F64]] = []
 
     # -- features -------------------------------------------------------------------
     def _detect(self, img: NDArray[np.uint8]) -> None:
@@ -234,6 +246,8 @@ class VisualOdometry:
             and (t_ns - self._rows[-2][0]) * 1e-9 <= c.max_keyframe_gap_s
         ):
             self._rows.pop()
+            if self._obs:
+                self._obs.pop()
             self._keyframe(t_ns, frame_idx, img, first=True)
             return
         if par >= c.min_parallax_px or gap >= c.max_keyframe_gap_s or len(self._pts) < c.min_tracks:
@@ -264,6 +278,8 @@ class VisualOdometry:
         self._kf_t = t_ns
         self._kf_pts = self._pts.copy()
         self._detect(img)
+        if c.bundle_window >= 3:  # what bundle.py solves over (else not kept: memory)
+            self._obs.append((self._ids.copy(), self._pts.astype(np.float64)))
 
     def _motion(self, prior: F64 | None) -> tuple[F64, F64, F64, I64, int] | None:
         """Relative motion (unit translation); ``prior``: camera k in camera k-1 rotation from
@@ -323,6 +339,8 @@ class VisualOdometry:
             t_cam=np.array([r[7] for r in rows], float).reshape(-1, 3),
             points=[r[8] for r in rows],
             point_ids=[r[9] for r in rows],
+            obs_ids=[o[0] for o in self._obs],
+            obs_px=[o[1] for o in self._obs],
         )
 
 
