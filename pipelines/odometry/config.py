@@ -51,7 +51,7 @@ class VOConfig(_Frozen):
     #: pairs alone. Opt-in: on eleven 10-minute surge logs a window of 5 brought single
     #: pairs' sonar estimates nearer the truth but left the smoothed scale within 5 % where
     #: it was (15,281 against 15,276 of 15,339 tracked keyframes; 4 and 7 keyframes: 15,274 /
-    #: 15,275), docs/odometry.md "A windowed bundle adjustment"; it costs about 15 s a log
+    #: 15,275), docs/odometry.md "A windowed bundle adjustment"; it costs 9-11 s a log
     bundle_window: int = Field(0, ge=0)
     #: the bundle adjustment's Cauchy scale on the reprojection error (px)
     bundle_cauchy_px: float = Field(1.0, gt=0)
