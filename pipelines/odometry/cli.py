@@ -32,6 +32,13 @@ def register(app: typer.Typer) -> None:
         log: Annotated[str | None, typer.Option(help="one log id (default: every log)")] = None,
         solver: Annotated[str, typer.Option(help="batch | isam2 | fixed-lag")] = "batch",
         force_vo: Annotated[bool, typer.Option(help="recompute VO even if stored")] = False,
+        bundle_window: Annotated[
+            int,
+            typer.Option(
+                help="opt-in: re-solve each VO pair in a bundle adjustment over this many "
+                "keyframes (>= 3; recomputes VO; 0: off, the default)"
+            ),
+        ] = 0,
     ) -> None:
         """Recompute smoothed poses: write tables vo and poses."""
         from pydantic import ValidationError
@@ -41,9 +48,14 @@ def register(app: typer.Typer) -> None:
         from pipelines.odometry.run import run_odometry
 
         try:
-            cfg = OdometryConfig(solver=solver, vo=VOConfig(force=force_vo))
+            vo_cfg = VOConfig(force=force_vo or bundle_window >= 3, bundle_window=bundle_window)
+            cfg = OdometryConfig(solver=solver, vo=vo_cfg)
             summary = run_odometry(lake, log_id=log, config=cfg)
-        except (OdometryError, ValidationError) as e:
+        except ValidationError as e:  # name the field, not only the model
+            what = "; ".join(f"{'.'.join(map(str, x['loc']))}: {x['msg']}" for x in e.errors())
+            console.print(f"[red]error:[/red] {e.title}: {what}")
+            raise typer.Exit(1) from None
+        except OdometryError as e:
             console.print(f"[red]error:[/red] {str(e).splitlines()[0]}")
             raise typer.Exit(1) from None
         for r in summary.logs:

@@ -7,7 +7,9 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
+from typer.testing import CliRunner
 
+from pipelines.cli import app
 from pipelines.odometry import OdometryConfig, OdometryError, run_odometry
 from pipelines.odometry.run import run_odometry_eval
 from pipelines.odometry.synthetic import synthetic_log_tables
@@ -84,3 +86,31 @@ def test_missing_inputs_are_refused(tmp_path: Path, missing: str, word: str) -> 
     _lake(tmp_path, 1.0, drop=(missing,), seconds=2.0)
     with pytest.raises(OdometryError, match=word):
         run_odometry(tmp_path, log_id="log1")
+
+
+@pytest.mark.slow
+def test_the_bundle_refinement_from_the_command(tmp_path: Path) -> None:
+    """`nav2goal odometry --bundle-window 5` recomputes the stored VO with each pair re-solved
+    in its window: the same keyframes, directions within a few degrees of the two-view ones,
+    poses as near the truth; a window the config refuses is a clear error."""
+    lake = _lake(tmp_path, 1.0)
+    runner = CliRunner()
+    r = runner.invoke(app, ["odometry", "--lake", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    plain, err0 = lake.read("vo", "log1"), _xy_err(lake)
+    r = runner.invoke(app, ["odometry", "--lake", str(tmp_path), "--bundle-window", "5"])
+    assert r.exit_code == 0, r.output
+    assert "scale from sonar" in " ".join(r.output.split())  # recomputed, not the stored table
+    ref, err1 = lake.read("vo", "log1"), _xy_err(lake)
+    assert ref["t_ns"].to_list() == plain["t_ns"].to_list()
+    both = (plain["tracked"] & ref["tracked"]).to_numpy()
+    assert both.sum() > 0.8 * len(both)
+    d0 = plain.select("dx", "dy", "dz").to_numpy()[both]
+    d1 = ref.select("dx", "dy", "dz").to_numpy()[both]
+    assert not np.allclose(d0, d1)
+    cos = np.sum(d0 * d1, axis=1) / np.linalg.norm(d0, axis=1) / np.linalg.norm(d1, axis=1)
+    assert np.median(np.degrees(np.arccos(np.clip(cos, -1, 1)))) < 3.0
+    rms = [float(np.sqrt(np.mean(np.sum(e[:, :2] ** 2, axis=1)))) for e in (err0, err1)]
+    assert rms[1] < 1.5 * rms[0] + 0.05, rms
+    r = runner.invoke(app, ["odometry", "--lake", str(tmp_path), "--bundle-window", "-1"])
+    assert r.exit_code == 1 and "bundle_window" in r.output
