@@ -9,11 +9,13 @@ triangulated over three pairs' parallax.
 
 With the rotations known (the gyro's, as the VO's), the projection constraint is linear in the
 camera centres ``c_j`` and the points ``P_i`` (window frame = the first keyframe's camera):
-``A(u_ij) Q_j^T (P_i - c_j) = 0`` with ``A(u) = [[1, 0, -x], [0, 1, -y]]``. Weighted by the
-inverse depth of the last iterate that residual is the normalised reprojection error, so
-iterating (with Cauchy weights in pixels) converges to the robust reprojection least squares.
-Each iterate eliminates the points (3x3 blocks) and solves the centres in closed form with the
-gauge ``c_0 = 0`` and ``d . c_1 = 1`` (``d``: the first pair's two-view direction).
+``A(u_ij) Q_j^T (P_i - c_j) = 0`` with ``A(u) = [[1, 0, -x], [0, 1, -y]]``. A few rounds of
+that linear solve (weighted by the last round's inverse depths and Cauchy weights) start
+Gauss-Newton on the Cauchy-robust reprojection error in pixels: the reweighted linear solve
+alone stops short of it (on synthetic windows it shrank the baselines, ratios 4 % off where
+the reprojection fit is 0.3 % off). Every step eliminates the points (3x3 blocks) and solves
+the centres in closed form with the gauge ``c_0 = 0`` and ``d . c_1 = 1`` (``d``: the first
+pair's two-view direction).
 
 Pair k then gets the window's points seen at keyframe k (in camera k, in units of its own
 baseline ``|c_k - c_{k-1}| = 1``, as vo.py's) and the window's direction of its translation.
@@ -82,7 +84,7 @@ def solve_window(
     d1: F64,
     focal_px: float,
     cauchy_px: float = 1.0,
-    iterations: int = 6,
+    iterations: int = 5,
     max_error_px: float = 2.0,
     linear_rounds: int = 3,
     min_front: float = 0.9,
@@ -91,9 +93,9 @@ def solve_window(
 
     ``q`` (W, 3, 3): camera j -> window frame; ``uv`` (n, W, 2): normalised image coordinates
     of track i in camera j (anything where not ``seen``); ``seen`` (n, W); ``d1``: direction of
-    ``c_1`` (the gauge ``d1 . c_1 = 1``). Started from the linear solution (inverse-depth
-    weighted, two rounds), then Gauss-Newton on the Cauchy-robust reprojection error in pixels
-    (``iterations``). Returns None where the centres are not determined. Observations more
+    ``c_1`` (the gauge ``d1 . c_1 = 1``). Started from the linear solution (``linear_rounds``,
+    inverse-depth and Cauchy weighted), then Gauss-Newton on the Cauchy-robust reprojection
+    error in pixels (``iterations``). Returns None where the centres are not determined. Observations more
     than ``max_error_px`` off at the end are not inliers; where fewer than ``min_front`` of the
     observations end in front of their cameras the window is degenerate (None).
     """
@@ -251,7 +253,7 @@ def _refine_pair(
     q[0] = np.eye(3)
     for j in range(1, w):
         q[j] = q[j - 1] @ kf.r_cam[lo + j]
-    sol = solve_window(q, uv, seen, kf.t_cam[lo + 1], focal, cauchy_px, 5, max_error_px)
+    sol = solve_window(q, uv, seen, kf.t_cam[lo + 1], focal, cauchy_px, max_error_px=max_error_px)
     if sol is None:
         return None
     j1, j0 = k - lo, k - 1 - lo
