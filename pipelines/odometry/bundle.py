@@ -28,7 +28,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from pipelines.odometry.scale import pair_ratio_stats
+from pipelines.odometry.scale import linked_runs, pair_ratio_stats
 from pipelines.odometry.vo import VOKeyframes
 
 __all__ = ["WindowSolution", "refine_keyframes", "solve_window"]
@@ -63,10 +63,19 @@ def _reduced_camera_matrix(nij: F64, hinv: F64) -> F64:
     return out
 
 
-def _project(q: F64, p: F64, c: F64) -> tuple[F64, F64]:
-    """Camera-frame points ``Q_j^T (P_i - c_j)`` (n, W, 3) and their depths (n, W)."""
+def _reprojection(
+    q: F64, p: F64, c: F64, uv: F64, seen: NDArray[np.bool_], focal_px: float
+) -> tuple[F64, NDArray[np.bool_], F64, F64]:
+    """Predicted normalised coordinates (n, W, 2), where a seen point lies in front of its
+    camera (n, W), its depth there (1 elsewhere) and the reprojection error in pixels
+    (n, W, 2)."""
+    # camera-frame points Q_j^T (P_i - c_j), (n, W, 3)
     x = np.matmul(p[:, None, None, :] - c[None, :, None, :], q[None])[..., 0, :]
-    return x, x[..., 2]
+    z = x[..., 2]
+    front = seen & (z > 1e-9)
+    zs = np.where(front, z, 1.0)
+    pred = x[..., :2] / zs[..., None]
+    return pred, front, zs, focal_px * (pred - uv)
 
 
 def _a_rows(uv: F64) -> F64:
@@ -130,18 +139,12 @@ def solve_window(
             return None
         c = (b @ (-np.linalg.solve(lhs, b.T @ s2 @ o)) + o).reshape(w, 3)
         p = np.matmul(hinv, np.matmul(nij, c[None, :, :, None]).sum(axis=1))[..., 0]
-        x, z = _project(q, p, c)
-        front = seen & (z > 1e-9)
-        zs = np.where(front, z, 1.0)
-        err = focal_px * np.linalg.norm(x[..., :2] / zs[..., None] - uv, axis=-1)
+        _, front, zs, r = _reprojection(q, p, c, uv, seen, focal_px)
+        err = np.linalg.norm(r, axis=-1)
         wt = np.where(front, 1.0 / (zs * np.sqrt(1.0 + (err / cauchy_px) ** 2)), 0.0)
     # Gauss-Newton on the reprojection error; the gauge holds (dc_0 = 0, d1 . dc_1 = 0)
     for _ in range(iterations):
-        x, z = _project(q, p, c)
-        front = seen & (z > 1e-9)
-        zs = np.where(front, z, 1.0)
-        pred = x[..., :2] / zs[..., None]
-        r = focal_px * (pred - uv)
+        pred, front, zs, r = _reprojection(q, p, c, uv, seen, focal_px)
         err = np.linalg.norm(r, axis=-1)
         rob = np.where(front, 1.0 / np.sqrt(1.0 + (err / cauchy_px) ** 2), 0.0)
         # d r / d P (n, W, 2, 3), Cauchy-weighted; d r / d c_j is its negative
@@ -161,29 +164,14 @@ def solve_window(
         dc = (b @ np.linalg.solve(lhs, b.T @ rhs)).reshape(w, 3)
         back = np.matmul(nij, dc[None, :, :, None]).sum(axis=1) - gi[..., None]
         c, p = c + dc, p + np.matmul(hinv, back)[..., 0]
-    x, z = _project(q, p, c)
-    front = seen & (z > 1e-9)
+    _, front, _, r = _reprojection(q, p, c, uv, seen, focal_px)
     if front.sum() < min_front * seen.sum():
         return None  # points behind the cameras: a degenerate window (no parallax)
-    err = focal_px * np.linalg.norm(x[..., :2] / np.where(front, z, 1.0)[..., None] - uv, axis=-1)
     inlier = np.zeros((n, w), bool)
-    inlier[ok_pt] = front & (err <= max_error_px)
+    inlier[ok_pt] = front & (np.linalg.norm(r, axis=-1) <= max_error_px)
     p_all = np.full((n, 3), np.nan)
     p_all[ok_pt] = p
     return WindowSolution(c, p_all, inlier)
-
-
-def _runs(tracked: NDArray[np.bool_]) -> list[tuple[int, int]]:
-    """Maximal runs ``(s, e)`` of consecutive tracked rows (keyframes s-1 .. e are linked)."""
-    out, k, n = [], 1, len(tracked)
-    while k < n:
-        if tracked[k]:
-            s = k
-            while k + 1 < n and tracked[k + 1]:
-                k += 1
-            out.append((s, k))
-        k += 1
-    return out
 
 
 def refine_keyframes(
@@ -208,12 +196,12 @@ def refine_keyframes(
     focal = float(k_mat[0, 0])
     points, point_ids = list(kf.points), list(kf.point_ids)
     t_cam = kf.t_cam.copy()
-    for s, e in _runs(kf.tracked):
-        first, last = s - 1, e  # keyframes of the run
+    for first, end in linked_runs(np.where(kf.tracked, 0.0, np.nan)):  # keyframes first..end-1
+        last = end - 1
         if last - first + 1 < 3:
             continue
         wlen = min(window, last - first + 1)
-        for k in range(s, e + 1):
+        for k in range(first + 1, last + 1):
             lo = int(np.clip(k - 1 - (wlen - 2) // 2, first, last - wlen + 1))
             sol_pts = _refine_pair(kf, kinv, focal, lo, lo + wlen - 1, k, cauchy_px,
                                    max_error_px, min_points)  # fmt: skip

@@ -41,6 +41,7 @@ __all__ = [
     "cone_points_both_pairs",
     "consistent_estimates",
     "level_consistent",
+    "linked_runs",
     "keyframe_scales",
     "pair_ratio_stats",
     "pair_ratios",
@@ -309,7 +310,7 @@ def smooth_scales(
     n = len(s_hat)
     out = np.full(n, np.nan)
     log_rho, log_s = _safe_log(rho), _safe_log(s_hat)
-    for start, end in _linked_runs(log_rho):  # runs of keyframes linked by finite ratios
+    for start, end in linked_runs(log_rho):  # runs of keyframes linked by finite ratios
         cum = np.r_[0.0, np.cumsum(log_rho[start + 1 : end])]  # log unit of k vs the run start
         ls = log_s[start:end]
         have = np.flatnonzero(np.isfinite(ls))
@@ -356,7 +357,7 @@ def consistent_estimates(
     return out
 
 
-def _linked_runs(log_rho: F64) -> list[tuple[int, int]]:
+def linked_runs(log_rho: F64) -> list[tuple[int, int]]:
     """[start, end) of the runs of keyframes linked by finite unit ratios."""
     out, start, n = [], 0, len(log_rho)
     while start < n:
@@ -436,7 +437,7 @@ def level_consistent(
     log_rho, ls = _safe_log(rho), _safe_log(s_hat)
     out = np.asarray(seed, bool) & np.isfinite(ls)
     var = None if rho_sigma is None else (sigma_gain * np.asarray(rho_sigma, float)) ** 2
-    for a, b in _linked_runs(log_rho):
+    for a, b in linked_runs(log_rho):
         c = ls[a:b] - np.r_[0.0, np.cumsum(log_rho[a + 1 : b])]
         v = None if var is None else np.r_[0.0, var[a + 1 : b]]
         fwd = _follow_level(c, out[a:b], tol, ref_n, persist, v)
