@@ -83,10 +83,7 @@ def log_report(lake: Lake, log_id: str) -> list[float]:
     ok = son["valid"].to_numpy() & np.isfinite(son["range_m"].to_numpy())
     r = sc.sonar_at(kf_s, _ns_to_s(son["t_ns"].to_numpy(), prep.t0)[ok],
                     son["range_m"].to_numpy()[ok], s.max_sonar_gap_s)  # fmt: skip
-    rho, sig = sc.pair_ratio_stats(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
-                                   s.min_shared_tracks)  # fmt: skip
-    if kf.ratio_sigma is not None:  # as scale.vo_scales: the two-view pairs' (bundle.py)
-        sig = np.where(np.isfinite(kf.ratio_sigma), kf.ratio_sigma, sig)
+    rho, sig = sc.keyframe_ratio_stats(kf, s.min_shared_tracks)  # as scale.vo_scales
     raw = prep.scale_raw  # the pipeline's own estimates, before smoothing
     rho_true = np.where(np.isfinite(rho), np.r_[np.nan, truth[1:] / truth[:-1]], np.nan)
     err = np.log(rho) - np.log(rho_true)

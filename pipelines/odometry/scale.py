@@ -42,6 +42,7 @@ __all__ = [
     "consistent_estimates",
     "level_consistent",
     "linked_runs",
+    "keyframe_ratio_stats",
     "keyframe_scales",
     "pair_ratio_stats",
     "pair_ratios",
@@ -166,6 +167,16 @@ def pair_ratio_stats(
         med, se = _median_log_ratio(np.log(db[ok] / da[ok]), int(ok.sum()))
         out[k + 1], sig[k + 1] = float(np.exp(med)), se
     return out, sig
+
+
+def keyframe_ratio_stats(kf: VOKeyframes, min_shared: int = 10) -> tuple[F64, F64]:
+    """:func:`pair_ratio_stats` of the keyframes' pairs, the standard errors taken from
+    ``kf.ratio_sigma`` where it holds one (bundle.py: the two-view pairs')."""
+    rho, sig = pair_ratio_stats(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
+                                min_shared)  # fmt: skip
+    if kf.ratio_sigma is not None:
+        sig = np.where(np.isfinite(kf.ratio_sigma), kf.ratio_sigma, sig)
+    return rho, sig
 
 
 def _median_log_ratio(lr: F64, n: int) -> tuple[float, float]:
@@ -471,10 +482,7 @@ def vo_scales(kf: VOKeyframes, range_m: F64, cfg: ScaleConfig = ScaleConfig()) -
     across VO outages where tracks survive them (:func:`bridge_outages`). Both NaN where
     untracked or without an estimate.
     """
-    rho, rho_sig = pair_ratio_stats(kf.points, kf.point_ids, kf.tracked, kf.r_cam, kf.t_cam,
-                                    cfg.min_shared_tracks)  # fmt: skip
-    if kf.ratio_sigma is not None:
-        rho_sig = np.where(np.isfinite(kf.ratio_sigma), kf.ratio_sigma, rho_sig)
+    rho, rho_sig = keyframe_ratio_stats(kf, cfg.min_shared_tracks)
     pts = (
         [
             cone_points_both_pairs(kf, k, rho) if kf.tracked[k] else kf.points[k]
