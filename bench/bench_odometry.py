@@ -9,7 +9,10 @@ The lake must hold one ingested log (``nav2goal simulate-logs --minutes 10 --wor
 simulates and ingests one once into /tmp/nav2goal_bench (several CPU minutes). VO is timed on the
 first ``--vo-frames`` down frames (default 4500, 5 minutes of log) to keep the default run short;
 the graph is built from the log's stored VO (computed once if absent). Full iSAM2 re-solves the
-whole graph incrementally and is slow on long logs: ``--isam2`` adds it.
+whole graph incrementally and is slow on long logs: ``--isam2`` adds it. Each solver's figure is
+one pass; where the stage computes the sonar scale it solves twice (the second pass after
+``scale.graph_referenced_scales``), so its own log line ("solve X s over N solves") is about
+twice the figure here.
 """
 
 from __future__ import annotations

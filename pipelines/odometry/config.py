@@ -116,6 +116,17 @@ class ScaleConfig(_Frozen):
     #: points in the two pairs), where that ratio's standard error is at most
     #: ``bridge_max_sigma`` (log); 0: no links across outages
     bridge_max_sigma: float = Field(0.02, ge=0)
+    #: after the factor graph, the sonar scale again with the graph's fused scale as the judge
+    #: of the unit ratios and of valid sonar estimates (scale.graph_referenced_scales), and the
+    #: graph solved again with it. Within 5 %: 99.78 % against 99.59 % of the tracked
+    #: keyframes of eighteen 10-minute surge logs (docs/odometry.md)
+    graph_reference: bool = True
+    #: a unit ratio further than this (log) from the graph's takes the graph's
+    graph_link_tol: float = Field(0.02, gt=0)
+    #: a sonar estimate within this (log) of the graph's scale is valid
+    graph_gate_tol: float = Field(0.06, gt=0)
+    #: the graph's scale as reference: the median of this many carried estimates
+    graph_ref_window: int = Field(10, ge=1)
 
 
 class GraphConfig(_Frozen):

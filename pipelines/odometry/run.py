@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +14,7 @@ import polars as pl
 from evo.core.trajectory import PoseTrajectory3D
 
 from pipelines.odometry.bundle import refine_keyframes
-from pipelines.odometry.config import OdometryConfig
+from pipelines.odometry.config import GraphConfig, OdometryConfig
 from pipelines.odometry.errors import OdometryError
 from pipelines.odometry.evaluation import (
     ScaleAccuracy,
@@ -35,8 +35,9 @@ from pipelines.odometry.prepare import (
     interp_rows,
     interpolate_states,
 )
-from pipelines.odometry.scale import sonar_at, vo_scales
+from pipelines.odometry.scale import graph_referenced_scales, sonar_at, vo_scales
 from pipelines.odometry.solvers import GraphSolution, solve, solve_batch
+from pipelines.odometry.surge import SurgeFit
 from pipelines.odometry.vo import VisualOdometry, VOKeyframes, decode_gray
 from pipelines.version import PIPELINE_VERSION
 from storage import Lake
@@ -377,29 +378,52 @@ def prepare_log(lake: Lake, log_id: str, cfg: OdometryConfig) -> PreparedLog:
     t = _ns_to_s(kf.t_ns, t0)
     if not np.all(np.diff(t) > 1e-6):
         raise OdometryError(f"log {log_id}: duplicate VO keyframe times in table vo")
-    tracked = kf.tracked & np.isfinite(scale_s) & (scale_s > 0) & cfg.use_vo
-    s_safe = np.where(tracked, scale_s, 1.0)
-    vo_r = np.einsum("ij,njk,lk->nil", R_BC_DOWN, kf.r_cam, R_BC_DOWN)
-    vo_t = (kf.t_cam @ R_BC_DOWN.T) / s_safe[:, None]
-    inp = inputs_at(t, (tracked, vo_r, vo_t))
+    inp = inputs_at(t, _vo_measurements(kf, scale_s, cfg.use_vo))
     return PreparedLog(
         log_id, t0, kf, scale_s, scale_raw, scale_source, source, inp, vo_s, tuple(warnings)
     )
 
 
-def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
-    prep = prepare_log(lake, log_id, cfg)
-    g = cfg.graph
-    inp, kf, t0, tracked = prep.inputs, prep.kf, prep.t0, prep.inputs.vo_ok
-    scale_s, scale_raw, source = prep.scale_est, prep.scale_raw, prep.vo_source
-    warnings = list(prep.warnings)
-    vo_r = inp.vo_r
-    g, surge = resolve_speed_prior(inp, g, metric_vo=prep.scale_source != "speed prior")
+def _vo_measurements(
+    kf: VOKeyframes, scale_s: np.ndarray, use_vo: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The graph's VO measurements (body frame): which pairs link their keyframes, their
+    rotations, and their translations in metres (units / scale)."""
+    tracked = kf.tracked & np.isfinite(scale_s) & (scale_s > 0) & use_vo
+    s_safe = np.where(tracked, scale_s, 1.0)
+    vo_r = np.einsum("ij,njk,lk->nil", R_BC_DOWN, kf.r_cam, R_BC_DOWN)
+    vo_t = (kf.t_cam @ R_BC_DOWN.T) / s_safe[:, None]
+    return tracked, vo_r, vo_t
+
+
+def _solve(
+    log_id: str, inp: GraphInputs, cfg: OdometryConfig, metric_vo: bool
+) -> tuple[GraphSolution, GraphConfig, SurgeFit | None]:
+    g, surge = resolve_speed_prior(inp, cfg.graph, metric_vo=metric_vo)
     try:
-        sol = solve(inp, g, cfg.solver)
+        return solve(inp, g, cfg.solver), g, surge
     except RuntimeError as e:  # gtsam's messages start with an empty line
         why = next((ln.strip() for ln in str(e).splitlines() if ln.strip()), type(e).__name__)
         raise OdometryError(f"log {log_id}: solver {cfg.solver} failed: {why}") from None
+
+
+def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
+    prep = prepare_log(lake, log_id, cfg)
+    inp, kf, t0 = prep.inputs, prep.kf, prep.t0
+    scale_s, scale_raw, source = prep.scale_est, prep.scale_raw, prep.vo_source
+    warnings = list(prep.warnings)
+    sol, g, surge = _solve(log_id, inp, cfg, metric_vo=prep.scale_source != "speed prior")
+    n_solves, timing = sol.n_solves, np.array([sol.build_s, sol.solve_s, sol.marginals_s])
+    if cfg.scale.graph_reference and prep.scale_source == "sonar":
+        # the sonar scale again, judged by the graph's fused scale; then the graph again
+        implied = poses_scale(sol.t, kf.t_cam, sol.t, sol.p)
+        scale_s = graph_referenced_scales(kf, scale_raw, scale_s, implied, cfg.scale)
+        vo_ok, vo_r, vo_t = _vo_measurements(kf, scale_s, cfg.use_vo)
+        inp = replace(inp, vo_ok=vo_ok, vo_r=vo_r, vo_t=vo_t)
+        sol, g, surge = _solve(log_id, inp, cfg, metric_vo=True)
+        n_solves += sol.n_solves
+        timing += [sol.build_s, sol.solve_s, sol.marginals_s]
+    tracked, vo_r = inp.vo_ok, inp.vo_r
     # --- outputs -------------------------------------------------------------------------
     front = lake.scan("frames", log_id).filter(pl.col("camera") == "front").select("t_ns").collect()
     t_front = front["t_ns"].to_numpy()
@@ -429,9 +453,9 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
             tx.write("poses", log_id, poses)
     return LogResult(
         log_id, len(kf), float(kf.tracked.mean()), len(t_front), len(t_rate), sol.solver,
-        prep.vo_s, sol.build_s, sol.solve_s, sol.marginals_s, prep.scale_source,
+        prep.vo_s, float(timing[0]), float(timing[1]), float(timing[2]), prep.scale_source,
         tuple(warnings), g.water_speed_sigma_mps,
-        _xyz(sol.hard_iron_correction_t), sol.n_solves,
+        _xyz(sol.hard_iron_correction_t), n_solves,
         g.surge_period_s or float("nan"),
         float("nan") if surge is None else surge.amplitude_mps,
     )  # fmt: skip

@@ -25,6 +25,11 @@ them; :func:`level_consistent` then drops what breaks the level the linked run h
 (and after) them. A VO outage (untracked keyframes) ends a linked run, but tracks often survive
 it: :func:`bridge_outages` links the runs on both sides through those tracks, so a short run
 whose estimates are all spoiled is judged against its neighbours' level.
+
+After the factor graph has solved, :func:`graph_referenced_scales` runs the smoothing again with
+the graph's fused scale (each pair's units over the smoothed poses' displacement: sonar, IMU,
+depth and speed prior together) as the judge: of the unit ratios, and of which sonar estimates
+are valid readings.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ __all__ = [
     "cone_points",
     "cone_points_both_pairs",
     "consistent_estimates",
+    "graph_referenced_scales",
     "level_consistent",
     "linked_runs",
     "keyframe_ratio_stats",
@@ -522,3 +528,48 @@ def smooth_vo_scales(
     sm = smooth_scales(use, rho, cfg.horizon, cfg.statistic, cfg.inlier_tol, cfg.min_support)
     sm[~tracked] = np.nan
     return sm
+
+
+def graph_referenced_scales(
+    kf: VOKeyframes,
+    raw: F64,
+    first: F64,
+    graph_scale: F64,
+    cfg: ScaleConfig = ScaleConfig(),  # noqa: B008
+) -> F64:
+    """The sonar scale again (units of each pair per metre), judged against the factor graph's.
+
+    ``graph_scale[k]``: pair k's units over the solved poses' displacement k-1 -> k. The
+    graph fuses the first pass's sonar scale with the IMU, depth and speed prior, so where the
+    sonar's smoothing went wrong (a unit ratio off by 4-15 %, a run of spoiled estimates that
+    outvoted the clean ones) it is mostly right, and where it is locally wrong (a bad VO
+    direction the robust factor let go) the sonar is. So the graph only judges:
+
+    - a unit ratio between consecutive tracked pairs further than ``cfg.graph_link_tol`` (log)
+      from the graph's own ratio ``graph_scale[k] / graph_scale[k-1]`` takes the graph's;
+    - a sonar estimate is a valid reading where it lies within ``cfg.graph_gate_tol`` (log) of
+      the reference, the median of the ``cfg.graph_ref_window`` nearest graph scales carried
+      into its unit (a median: robust to the graph's local errors);
+    - the paper's statistic over ``cfg.horizon`` estimates then runs over the valid ones, as
+      :func:`smooth_scales`; where no valid estimate is linked, ``first`` (the first pass's
+      scale) stands.
+
+    NaN where not tracked.
+    """
+    tr = np.asarray(kf.tracked, bool)
+    g = np.where(tr & np.isfinite(graph_scale) & (graph_scale > 0), graph_scale, np.nan)
+    rho, sig = keyframe_ratio_stats(kf, cfg.min_shared_tracks)
+    g_link = np.r_[np.nan, g[1:] / g[:-1]]
+    both = np.r_[False, tr[1:] & tr[:-1]] & np.isfinite(rho) & (rho > 0) & np.isfinite(g_link)
+    dev = np.abs(np.log(np.where(both, rho, 1.0) / np.where(both, g_link, 1.0)))
+    off = both & (dev > cfg.graph_link_tol)
+    rho = np.where(off, g_link, rho)
+    rho, sig = bridge_outages(kf, rho, sig, cfg.min_shared_tracks, cfg.bridge_max_sigma)
+    ref = smooth_scales(g, rho, cfg.graph_ref_window, "median", cfg.inlier_tol, 1)
+    ok = np.isfinite(raw) & (raw > 0) & np.isfinite(ref)
+    dev = np.abs(np.log(np.where(ok, raw, 1.0) / np.where(ok, ref, 1.0)))
+    valid = np.where(ok & (dev <= cfg.graph_gate_tol), raw, np.nan)
+    out = smooth_scales(valid, rho, cfg.horizon, cfg.statistic, cfg.inlier_tol, cfg.min_support)
+    out = np.where(np.isfinite(out), out, first)
+    out[~tr] = np.nan
+    return out

@@ -46,6 +46,7 @@ def test_run_odometry_writes_vo_and_poses(tmp_path: Path) -> None:
     summary = run_odometry(tmp_path)
     r = summary.logs[0]
     assert r.vo_tracked_frac > 0.8 and r.scale_source == "sonar"
+    assert r.n_solves >= 2  # the graph again after the sonar scale's second pass
     poses = lake.read("poses", "log1")
     front = lake.read("frames", "log1").filter(pl.col("camera") == "front")
     assert poses.filter(pl.col("kind") == "frame")["t_ns"].to_list() == front["t_ns"].to_list()
