@@ -3,7 +3,8 @@
     .venv/bin/python tools/scale_error_sources.py LAKE [LAKE ...]
 
 For every log of every lake (each must hold ``ground_truth``: simulated logs), VO is recomputed
-(the stored ``vo`` table keeps no points) and the default sonar scale (scale.vo_scales) is
+(the stored ``vo`` table keeps no points) and the sonar scale's first pass (scale.vo_scales; the
+stage's second pass, scale.graph_referenced_scales, needs the solved graph and is not run here) is
 scored against the true scale of each tracked keyframe pair (evaluation.true_scales). Then its
 smoothing (scale.smooth_vo_scales) is run again on the same estimates with the VO's unit ratios
 (scale.pair_ratio_stats: how the units of neighbouring pairs are related, the chain every
