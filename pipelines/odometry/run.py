@@ -397,11 +397,11 @@ def _vo_measurements(
 
 
 def _solve(
-    log_id: str, inp: GraphInputs, cfg: OdometryConfig, metric_vo: bool
+    log_id: str, inp: GraphInputs, cfg: OdometryConfig, metric_vo: bool, marginals: bool = True
 ) -> tuple[GraphSolution, GraphConfig, SurgeFit | None]:
     g, surge = resolve_speed_prior(inp, cfg.graph, metric_vo=metric_vo)
     try:
-        return solve(inp, g, cfg.solver), g, surge
+        return solve(inp, g, cfg.solver, marginals=marginals), g, surge
     except RuntimeError as e:  # gtsam's messages start with an empty line
         why = next((ln.strip() for ln in str(e).splitlines() if ln.strip()), type(e).__name__)
         raise OdometryError(f"log {log_id}: solver {cfg.solver} failed: {why}") from None
@@ -412,9 +412,12 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
     inp, kf, t0 = prep.inputs, prep.kf, prep.t0
     scale_s, scale_raw, source = prep.scale_est, prep.scale_raw, prep.vo_source
     warnings = list(prep.warnings)
-    sol, g, surge = _solve(log_id, inp, cfg, metric_vo=prep.scale_source != "speed prior")
+    second = cfg.scale.graph_reference and prep.scale_source == "sonar"
+    metric = prep.scale_source != "speed prior"
+    # the first pass's sigmas are not kept where a second pass follows
+    sol, g, surge = _solve(log_id, inp, cfg, metric_vo=metric, marginals=not second)
     n_solves, timing = sol.n_solves, np.array([sol.build_s, sol.solve_s, sol.marginals_s])
-    if cfg.scale.graph_reference and prep.scale_source == "sonar":
+    if second:
         # the sonar scale again, judged by the graph's fused scale; then the graph again
         implied = poses_scale(sol.t, kf.t_cam, sol.t, sol.p)
         scale_s = graph_referenced_scales(kf, scale_raw, scale_s, implied, cfg.scale)

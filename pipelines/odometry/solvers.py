@@ -306,14 +306,21 @@ def _solve_once(
 
 
 def solve(
-    inp: GraphInputs, cfg: GraphConfig, solver: Solver, *, use_vo: bool = True
+    inp: GraphInputs,
+    cfg: GraphConfig,
+    solver: Solver,
+    *,
+    use_vo: bool = True,
+    marginals: bool = True,
 ) -> GraphSolution:
     """Solve with the named solver, then re-solve up to ``cfg.hard_iron_refine_passes`` times
     with the magnetometer's hard iron refined from the solved attitudes and gyro bias
     (:func:`heading.refine_hard_iron`), stopping once a pass corrects by less than
-    ``cfg.hard_iron_refine_tol_t``; the timings add up over the solves."""
+    ``cfg.hard_iron_refine_tol_t``; the timings add up over the solves. ``marginals`` False:
+    the batch solver skips the position sigmas (NaN), for a solution only its means are
+    wanted from."""
     passes = cfg.hard_iron_refine_passes if has_magnetometer(inp.mag) else 0
-    sol = _solve_once(inp, cfg, solver, use_vo=use_vo, marginals=passes == 0)
+    sol = _solve_once(inp, cfg, solver, use_vo=use_vo, marginals=marginals and passes == 0)
     total = np.zeros(3)
     timing = np.array([sol.build_s, sol.solve_s, sol.marginals_s])
     n = 1
@@ -322,7 +329,7 @@ def solve(
         last = i == passes - 1 or float(np.linalg.norm(fit.delta_t)) < cfg.hard_iron_refine_tol_t
         total = total + fit.delta_t
         inp = replace(inp, mag=inp.mag - fit.delta_t)
-        sol = _solve_once(inp, cfg, solver, use_vo=use_vo, marginals=last)
+        sol = _solve_once(inp, cfg, solver, use_vo=use_vo, marginals=marginals and last)
         timing += [sol.build_s, sol.solve_s, sol.marginals_s]
         n += 1
         if last:

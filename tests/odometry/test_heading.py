@@ -85,3 +85,13 @@ def test_no_magnetometer_means_no_refinement() -> None:
                          GraphConfig())  # fmt: skip
     sol = solve(none, GraphConfig(), "batch")
     assert sol.n_solves == 1 and np.all(sol.hard_iron_correction_t == 0)
+
+
+def test_without_marginals_the_means_stand_and_the_sigmas_are_nan() -> None:
+    """The stage's first pass skips the sigmas (a second pass follows): the solve is the same."""
+    inp = _inputs(np.array([-7e-7, 5e-7, 1e-7]))
+    full = solve(inp, GraphConfig(), "batch")
+    means = solve(inp, GraphConfig(), "batch", marginals=False)
+    assert means.n_solves == full.n_solves >= 2
+    assert np.allclose(means.p, full.p, atol=1e-9) and np.allclose(means.r, full.r, atol=1e-12)
+    assert np.all(np.isfinite(full.sigma_p)) and np.all(np.isnan(means.sigma_p))
