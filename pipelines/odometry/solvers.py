@@ -317,8 +317,8 @@ def solve(
     with the magnetometer's hard iron refined from the solved attitudes and gyro bias
     (:func:`heading.refine_hard_iron`), stopping once a pass corrects by less than
     ``cfg.hard_iron_refine_tol_t``; the timings add up over the solves. ``marginals`` False:
-    the batch solver skips the position sigmas (NaN), for a solution only its means are
-    wanted from."""
+    the batch solver skips the position sigmas (left NaN) where only the means are wanted;
+    iSAM2 and the fixed-lag smoother compute theirs regardless."""
     passes = cfg.hard_iron_refine_passes if has_magnetometer(inp.mag) else 0
     sol = _solve_once(inp, cfg, solver, use_vo=use_vo, marginals=marginals and passes == 0)
     total = np.zeros(3)
