@@ -127,6 +127,17 @@ class ScaleConfig(_Frozen):
     graph_gate_tol: float = Field(0.06, gt=0)
     #: the graph's scale as reference: the median of this many carried estimates
     graph_ref_window: int = Field(10, ge=1)
+    #: in the second pass, a tracked pair whose VO direction implies a vertical motion over
+    #: the graph's displacement further than this many sigmas of a depth difference (the
+    #: depth sensor's noise measured from its samples, depth_check.depth_noise) from the depth
+    #: sensor's is untracked: the direction invented motion (depth_check.py,
+    #: docs/odometry.md); 0: no check. On sixteen 10-minute surge logs it untracked 0-6 pairs
+    #: a log and the APE fell by 3-20 % on seven of them (0.102 -> 0.099 % of the distance on
+    #: average); the sonar scale within 5 % moved inside its noise (99.78 -> 99.82 % of
+    #: eighteen logs' tracked keyframes, 99.82 -> 99.80 % on four fresh ones)
+    depth_check_sigmas: float = Field(4.0, ge=0)
+    #: the check's least tolerance (m)
+    depth_check_m: float = Field(0.01, ge=0)
 
 
 class GraphConfig(_Frozen):

@@ -15,6 +15,7 @@ from evo.core.trajectory import PoseTrajectory3D
 
 from pipelines.odometry.bundle import refine_keyframes
 from pipelines.odometry.config import GraphConfig, OdometryConfig
+from pipelines.odometry.depth_check import check_directions, depth_noise
 from pipelines.odometry.errors import OdometryError
 from pipelines.odometry.evaluation import (
     ScaleAccuracy,
@@ -101,6 +102,8 @@ class PreparedLog:
     inputs: GraphInputs
     vo_s: float
     warnings: tuple[str, ...] = ()
+    #: the depth sensor's white noise (m), measured from its samples (NaN without depth)
+    depth_noise_m: float = float("nan")
 
 
 def _ns_to_s(t: np.ndarray, t0: int) -> np.ndarray:
@@ -160,9 +163,10 @@ def _camera_k(lake: Lake, log_id: str) -> np.ndarray:
 
 def _vo_from_table(df: pl.DataFrame) -> tuple[VOKeyframes, np.ndarray, np.ndarray]:
     """A stored ``vo`` partition back to keyframes (body-frame motion) and its scales."""
-    q = df.select("dqw", "dqx", "dqy", "dqz").to_numpy()
-    r_b = matrix_from_quat(q).reshape(-1, 3, 3)
-    t_b = df.select("dx", "dy", "dz").to_numpy()
+    # untracked rows hold no motion (nulls): the identity here, as the VO's own untracked rows
+    q = df.select(pl.col("dqw").fill_null(1.0), pl.col("dqx", "dqy", "dqz").fill_null(0.0))
+    r_b = matrix_from_quat(q.to_numpy()).reshape(-1, 3, 3)
+    t_b = df.select("dx", "dy", "dz").fill_null(0.0).to_numpy()
     kf = VOKeyframes(
         t_ns=df["t_ns"].to_numpy(),
         frame_idx=df["frame_idx"].fill_null(-1).to_numpy()
@@ -380,8 +384,9 @@ def prepare_log(lake: Lake, log_id: str, cfg: OdometryConfig) -> PreparedLog:
         raise OdometryError(f"log {log_id}: duplicate VO keyframe times in table vo")
     inp = inputs_at(t, _vo_measurements(kf, scale_s, cfg.use_vo))
     return PreparedLog(
-        log_id, t0, kf, scale_s, scale_raw, scale_source, source, inp, vo_s, tuple(warnings)
-    )
+        log_id, t0, kf, scale_s, scale_raw, scale_source, source, inp, vo_s, tuple(warnings),
+        depth_noise(dep[1]) if dep is not None else float("nan"),
+    )  # fmt: skip
 
 
 def _vo_measurements(
@@ -418,7 +423,17 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
     sol, g, surge = _solve(log_id, inp, cfg, metric_vo=metric, marginals=not second)
     n_solves, timing = sol.n_solves, np.array([sol.build_s, sol.solve_s, sol.marginals_s])
     if second:
-        # the sonar scale again, judged by the graph's fused scale; then the graph again
+        # pairs whose direction the depth sensor contradicts are untracked; then the sonar
+        # scale again, judged by the graph's fused scale; then the graph again
+        n_tracked = int(kf.tracked.sum())
+        kf, bad, tol = check_directions(kf, sol.r, sol.p, inp.depth, prep.depth_noise_m, cfg.scale)
+        if bad.any():
+            warnings.append(
+                f"log {log_id}: {int(bad.sum())} of {n_tracked} tracked VO pairs untracked: "
+                f"their direction's vertical motion is more than {1e3 * tol:.0f} mm from the "
+                "depth sensor's"
+            )
+            scale_raw = np.where(bad, np.nan, scale_raw)
         implied = poses_scale(sol.t, kf.t_cam, sol.t, sol.p)
         scale_s = graph_referenced_scales(kf, scale_raw, scale_s, implied, cfg.scale)
         vo_ok, vo_r, vo_t = _vo_measurements(kf, scale_s, cfg.use_vo)
@@ -448,7 +463,9 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
         "dqw": q_b[:, 0], "dqx": q_b[:, 1], "dqy": q_b[:, 2], "dqz": q_b[:, 3],
         "n_tracks": kf.n_tracks, "n_inliers": kf.n_inliers, "source": source,
         "scale_raw": scale_raw, "segment_id": kf.segment, "frame_idx": kf.frame_idx,
-    })  # fmt: skip
+    }).with_columns(  # no motion invented where VO did not track (docs/lake.md)
+        pl.when(pl.col("tracked")).then(pl.col(c)).otherwise(None).alias(c) for c in _MOTION
+    )  # fmt: skip
     with lake.transaction() as tx:
         if prep.scale_source != "stored vo table":
             tx.write("vo", log_id, vo_df)
@@ -462,6 +479,9 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
         g.surge_period_s or float("nan"),
         float("nan") if surge is None else surge.amplitude_mps,
     )  # fmt: skip
+
+
+_MOTION = ("dx", "dy", "dz", "dqw", "dqx", "dqy", "dqz")
 
 
 def _xyz(v: np.ndarray) -> tuple[float, float, float]:

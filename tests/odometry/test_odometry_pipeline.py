@@ -59,6 +59,8 @@ def test_run_odometry_writes_vo_and_poses(tmp_path: Path) -> None:
     assert abs(rate["x"][0]) < 1e-6 and abs(rate["y"][0]) < 1e-6
     vo = lake.read("vo", "log1")
     assert (vo.filter(pl.col("tracked"))["scale_est"] > 0).all()
+    lost = vo.filter(~pl.col("tracked")).select("dx", "dy", "dz", "dqw", "dqx", "dqy", "dqz")
+    assert lost.height >= 1 and lost.null_count().sum_horizontal().item() == 7 * lost.height
     # evaluation with evo against the log's ground truth: table in lake meta, plot written
     ev = run_odometry_eval(tmp_path, tmp_path / "eval").logs[0]
     meta = lake.read_meta("odometry_eval/log1")["metrics"]
