@@ -138,6 +138,11 @@ class ScaleConfig(_Frozen):
     depth_check_sigmas: float = Field(4.0, ge=0)
     #: the check's least tolerance (m)
     depth_check_m: float = Field(0.01, ge=0)
+    #: where more than this share of the tracked pairs (and more than 10) fails the check, the
+    #: disagreement is systematic (a down camera mounted otherwise than `R_BC_DOWN`, a lagging
+    #: depth sensor), not broken pairs: nothing is untracked and the stage says so (the
+    #: simulator's logs: at most 0.4 %)
+    depth_check_max_frac: float = Field(0.05, ge=0, le=1)
 
 
 class GraphConfig(_Frozen):

@@ -427,7 +427,15 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
         # scale again, judged by the graph's fused scale; then the graph again
         n_tracked = int(kf.tracked.sum())
         kf, bad, tol = check_directions(kf, sol.r, sol.p, inp.depth, prep.depth_noise_m, cfg.scale)
-        if bad.any():
+        systematic = bool(kf.tracked[bad].any())  # failed yet kept: too many to be broken
+        if systematic:
+            warnings.append(
+                f"log {log_id}: {int(bad.sum())} of {n_tracked} tracked VO pairs disagree with "
+                f"the depth sensor's vertical motion by more than {1e3 * tol:.0f} mm, more than "
+                f"{100 * cfg.scale.depth_check_max_frac:.0f} %: a systematic disagreement (the "
+                "down camera's mounting, a lagging depth sensor?); none untracked"
+            )
+        elif bad.any():
             warnings.append(
                 f"log {log_id}: {int(bad.sum())} of {n_tracked} tracked VO pairs untracked: "
                 f"their direction's vertical motion is more than {1e3 * tol:.0f} mm from the "

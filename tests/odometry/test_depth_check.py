@@ -89,21 +89,26 @@ def test_no_depth_checks_nothing() -> None:
 @pytest.mark.slow
 def test_the_stage_untracks_what_depth_contradicts_and_says_so(tmp_path: object) -> None:
     """On a rendered log, a tolerance below the depth sensor's noise untracks pairs, warns
-    and writes them untracked; the default leaves the clean log's pairs tracked."""
+    and writes them untracked; where that is most pairs, the disagreement is systematic and
+    none is untracked; the default leaves the clean log's pairs tracked."""
     lake = Lake(tmp_path)  # type: ignore[arg-type]
     with lake.transaction() as tx:
         for name, cols in synthetic_log_tables("log1", 12.0, seed=4, texture=1.0).items():
             tx.write(name, "log1", pl.DataFrame(cols))
-    tight = OdometryConfig(scale=ScaleConfig(depth_check_sigmas=0.05, depth_check_m=1e-4))
-    r = run_odometry(lake.root, config=tight).logs[0]
-    assert any("depth sensor" in w for w in r.warnings)
+    force = OdometryConfig().vo.model_copy(update={"force": True})
+    tight = ScaleConfig(depth_check_sigmas=0.05, depth_check_m=1e-4, depth_check_max_frac=1.0)
+    r = run_odometry(lake.root, config=OdometryConfig(scale=tight)).logs[0]
+    assert any("untracked: their direction" in w for w in r.warnings)
     vo = lake.read("vo", "log1")
-    loose = run_odometry(lake.root, config=OdometryConfig(
-        vo=OdometryConfig().vo.model_copy(update={"force": True}))).logs[0]  # fmt: skip
+    loose = run_odometry(lake.root, config=OdometryConfig(vo=force)).logs[0]
     assert not any("depth sensor" in w for w in loose.warnings)
     assert loose.vo_tracked_frac > r.vo_tracked_frac
     assert vo.filter(pl.col("tracked")).height < lake.read("vo", "log1").filter(
         pl.col("tracked")).height  # fmt: skip
+    guarded = tight.model_copy(update={"depth_check_max_frac": 0.05})
+    g = run_odometry(lake.root, config=OdometryConfig(vo=force, scale=guarded)).logs[0]
+    assert any("systematic" in w and "none untracked" in w for w in g.warnings)
+    assert g.vo_tracked_frac == loose.vo_tracked_frac
 
 
 @settings(max_examples=20, deadline=None)
