@@ -2,8 +2,8 @@
 
 A monocular pair's direction is weakest along the down camera's optical axis, the world's
 vertical: with few tracks and little parallax a pair can read forward motion as a climb (a
-10-minute surge log had a run of six pairs whose directions put 20-98 mm of vertical motion
-into 124 mm baselines while the robot swam level). The depth sensor measures that component
+10-minute surge log had a run of six pairs whose directions put 22-98 mm of vertical motion
+into 120-140 mm baselines while the robot swam level). The depth sensor measures that component
 directly (a few millimetres of noise), and the smoothed poses give each pair's metric length,
 so the vertical motion a pair's direction implies can be checked against depth without the
 sonar's scale. A pair that contradicts it invents motion: it is no longer counted as tracked,
