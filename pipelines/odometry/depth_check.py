@@ -86,19 +86,17 @@ def untrack(kf: VOKeyframes, bad: NDArray[np.bool_]) -> VOKeyframes:
 
 def check_directions(
     kf: VOKeyframes, r_wb: F64, p: F64, depth_m: F64, noise_m: float, cfg: ScaleConfig
-) -> tuple[VOKeyframes, NDArray[np.bool_], float]:
-    """``kf`` with the pairs untracked whose :func:`vertical_residuals` exceed the tolerance:
+) -> tuple[NDArray[np.bool_], float, bool]:
+    """The tracked pairs whose :func:`vertical_residuals` exceed the tolerance:
     ``cfg.depth_check_sigmas`` sigmas of a depth difference (``noise_m`` the sensor's white
-    noise, m), at least ``cfg.depth_check_m``. Returns (keyframes, the pairs that failed, the
-    tolerance in m). Nothing is checked without a measured noise or with 0 sigmas, and nothing
-    is untracked where more than ``cfg.depth_check_max_frac`` of the tracked pairs fail, and
-    more than 10 (a systematic disagreement: the pairs that failed are still tracked)."""
-    none = np.zeros(len(kf.t_ns), bool)
+    noise, m), at least ``cfg.depth_check_m``. Returns (the pairs that failed, the tolerance in
+    m, whether the failure is systematic: more than ``cfg.depth_check_max_frac`` of the tracked
+    pairs, and more than 10, so not broken pairs to untrack). Nothing fails without a measured
+    noise or with 0 sigmas."""
     tol = max(cfg.depth_check_m, cfg.depth_check_sigmas * float(np.sqrt(2.0)) * noise_m)
     if cfg.depth_check_sigmas <= 0 or not np.isfinite(tol):
-        return kf, none, tol
+        return np.zeros(len(kf.t_ns), bool), tol, False
     res = vertical_residuals(kf, r_wb, p, depth_m)
     bad = np.isfinite(res) & (np.abs(res) > tol)
-    if bad.sum() > max(cfg.depth_check_max_frac * int(np.sum(kf.tracked)), 10):
-        return kf, bad, tol
-    return untrack(kf, bad), bad, tol
+    systematic = bool(bad.sum() > max(cfg.depth_check_max_frac * int(np.sum(kf.tracked)), 10))
+    return bad, tol, systematic

@@ -15,7 +15,7 @@ from evo.core.trajectory import PoseTrajectory3D
 
 from pipelines.odometry.bundle import refine_keyframes
 from pipelines.odometry.config import GraphConfig, OdometryConfig
-from pipelines.odometry.depth_check import check_directions, depth_noise
+from pipelines.odometry.depth_check import check_directions, depth_noise, untrack
 from pipelines.odometry.errors import OdometryError
 from pipelines.odometry.evaluation import (
     ScaleAccuracy,
@@ -426,8 +426,8 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
         # pairs whose direction the depth sensor contradicts are untracked; then the sonar
         # scale again, judged by the graph's fused scale; then the graph again
         n_tracked = int(kf.tracked.sum())
-        kf, bad, tol = check_directions(kf, sol.r, sol.p, inp.depth, prep.depth_noise_m, cfg.scale)
-        systematic = bool(kf.tracked[bad].any())  # failed yet kept: too many to be broken
+        bad, tol, systematic = check_directions(kf, sol.r, sol.p, inp.depth,
+                                                prep.depth_noise_m, cfg.scale)  # fmt: skip
         if systematic:
             warnings.append(
                 f"log {log_id}: {int(bad.sum())} of {n_tracked} tracked VO pairs disagree with "
@@ -441,6 +441,7 @@ def _process(lake: Lake, log_id: str, cfg: OdometryConfig) -> LogResult:
                 f"their direction's vertical motion is more than {1e3 * tol:.0f} mm from the "
                 "depth sensor's"
             )
+            kf = untrack(kf, bad)
             scale_raw = np.where(bad, np.nan, scale_raw)
         implied = poses_scale(sol.t, kf.t_cam, sol.t, sol.p)
         scale_s = graph_referenced_scales(kf, scale_raw, scale_s, implied, cfg.scale)
