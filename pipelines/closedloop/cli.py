@@ -166,6 +166,13 @@ def experiment_paper(
             help="quick (minutes) | medium (~30 min on 2 cores) | large (~40 min) | paper (hours)"
         ),
     ] = "paper",
+    overrides: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="FIELD=VALUE (JSON) over the scale's config, e.g. gc_tau=120; repeatable",
+        ),
+    ] = None,
 ) -> None:
     """Phase 1 expert + BC, phase 2 exploration logs + relabel, phase 3 gc + evaluation.
     Phases whose data and training config are unchanged are reused from ``OUT/cache``."""
@@ -173,6 +180,7 @@ def experiment_paper(
 
     try:
         cfg = ExperimentConfig.scale("quick" if quick else scale, seed)
+        cfg = cfg.with_overrides(overrides or [])
         s = run_experiment(lake, out_dir=out, config=cfg, log=console.print)
     except _errors() as e:
         _fail(str(e))

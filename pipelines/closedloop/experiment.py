@@ -46,7 +46,7 @@ from pipelines.closedloop.lake_io import log_collisions, read_diversity_inputs, 
 from pipelines.closedloop.missions import splice_missions, wrap_angle
 from pipelines.closedloop.replay import ReplayBackend
 from pipelines.closedloop.stats import rate_ratio
-from pipelines.configs import deep_merge
+from pipelines.configs import deep_merge, validate
 from pipelines.version import code_version, environment
 from storage import Lake
 
@@ -219,6 +219,27 @@ class ExperimentConfig(BaseModel):
         if name not in SCALES:
             raise ConfigError(f"field 'scale': unknown scale {name!r}; one of {', '.join(SCALES)}")
         return SCALES[name](seed)
+
+    def with_overrides(self, items: list[str]) -> ExperimentConfig:
+        """This config with ``FIELD=VALUE`` items applied, ``VALUE`` read as JSON (a bare word
+        is a string; a table merges into the field's table, ``episode={"action": "argmax"}``),
+        e.g. ``["gc_tau=120", "gc_goal_clip_m=null"]``. An unknown field or a value the field
+        does not take raises :class:`ConfigError` naming the field."""
+        over: dict[str, Any] = {}
+        for item in items:
+            name, sep, text = item.partition("=")
+            name = name.strip()
+            if not sep or not name:
+                raise ConfigError(f"override {item!r}: expected FIELD=VALUE, e.g. gc_tau=120")
+            if name not in type(self).model_fields:
+                raise ConfigError(f"override {item!r}: unknown field {name!r}")
+            try:
+                over[name] = json.loads(text)
+            except json.JSONDecodeError:
+                over[name] = text
+        return validate(
+            type(self), deep_merge(self.model_dump(), over), "experiment override", ConfigError
+        )
 
     def phase_key(self) -> str:
         """Hash of the fields that fix phase 2's data (not the eval; phase 1's fields among

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from pipelines.closedloop.config import EpisodeConfig
@@ -109,3 +111,47 @@ def test_label_round_keeps_the_expert_logs_and_first_bc() -> None:
     ev = med.model_copy(update={"trials": 5, "explore_minutes": 1.0})
     assert ev.label_key() == med.label_key()
     assert ExperimentConfig().label_logs == 0  # the paper's scale: bc from the expert's runs
+
+
+def test_overrides_set_fields_by_name_and_name_what_is_wrong() -> None:
+    """``--set FIELD=VALUE``: JSON values, tables merged into the field's table, the rest of
+    the config and its keys kept; a bad item names the field."""
+    for name in SCALES:
+        cfg = ExperimentConfig.scale(name, seed=1)
+        assert cfg.with_overrides([]) == cfg  # the dump validates back to the same config
+    large = ExperimentConfig.scale("large", seed=3)
+    tau = large.with_overrides(["gc_tau=120", "gc_goal_clip_m=null"])
+    assert tau.gc_tau == 120 and tau.gc_goal_clip_m is None and tau.trials == large.trials
+    assert tau.phase_key() == large.phase_key() and tau.gc_key() != large.gc_key()
+    ep = large.with_overrides(['episode={"action": "argmax"}', "world=calm"])
+    assert ep.episode.action == "argmax" and ep.world == "calm"
+    assert ep.episode.time_slack == large.episode.time_slack  # merged, not replaced
+    cut = large.with_overrides(["collision_cut_s=[1.0, 0.5]"])
+    assert cut.collision_cut_s == (1.0, 0.5)
+    over = large.with_overrides(['train_overrides={"optim": {"epochs": 3}}'])
+    assert over.train_overrides["optim"] == {"epochs": 3, "batch_size": 32}
+    assert over.phase1_key() != large.phase1_key()
+    for bad, match in (("gc_tau", "FIELD=VALUE"), ("=3", "FIELD=VALUE"),
+                       ("gc_taus=3", "unknown field 'gc_taus'"), ("gc_tau=0", "'gc_tau'"),
+                       ("episode={\"action\": \"fly\"}", "'episode.action'")):  # fmt: skip
+        with pytest.raises(ConfigError, match=match):
+            large.with_overrides([bad])
+
+
+@pytest.mark.parametrize(
+    ("item", "message"),
+    [("gc_taus=3", "unknown field 'gc_taus'"), ("gc_tau=-1", "field 'gc_tau'"),
+     ("gc_tau", "FIELD=VALUE")],
+)  # fmt: skip
+def test_experiment_cli_refuses_a_bad_override_before_it_writes(
+    tmp_path: Path, item: str, message: str
+) -> None:
+    from typer.testing import CliRunner
+
+    from pipelines.cli import app
+
+    lake = tmp_path / "lake"
+    r = CliRunner().invoke(app, ["experiment", "paper", "--lake", str(lake), "--quick",
+                                 "--set", "trials=2", "--set", item])  # fmt: skip
+    assert r.exit_code == 1 and message in " ".join(r.output.split()), r.output
+    assert "Traceback" not in r.output and not lake.exists()
