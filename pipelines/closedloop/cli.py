@@ -73,8 +73,12 @@ def closed_loop(
     goal_clip: Annotated[
         float | None, typer.Option(help="gc: show the policy the goal at most this far, m")
     ] = None,
+    goal_floor: Annotated[
+        float | None, typer.Option(help="gc: show the policy a nearer goal this far, m")
+    ] = None,
     action: Annotated[
-        str, typer.Option(help="class from the policy's distributions: mean | argmax | sample")
+        str,
+        typer.Option(help="class from the policy's distributions: mean | mode | argmax | sample"),
     ] = "mean",
 ) -> None:
     """Drive a policy through missions; one `closed_loop` row per episode and a JSON file."""
@@ -92,7 +96,7 @@ def closed_loop(
                 "missions": (mission_kind if missions else "goal"),
                 "mission": {"n_waypoints": waypoints, "goal_range_m": (goal_min, goal_max)},
                 "replay": {"pose_source": pose_source}, "goal_clip_m": goal_clip,
-                "episode": {"action": action},
+                "goal_floor_m": goal_floor, "episode": {"action": action},
             },
             "closed-loop options",
         )  # fmt: skip

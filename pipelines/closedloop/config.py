@@ -96,10 +96,13 @@ class EpisodeConfig(BaseModel):
     #: command proportional to the distribution, as the paper converts its predictions to
     #: actuator commands), the most likely class, or a seeded sample. The medium-scale gc over
     #: the 30 Reef pairs: 'mean' reached 0.97 with 0.03 collisions, 'argmax' 0.47 with 0.23
-    #: (its pitch argmax stayed 'level' on every step: the climbs were likely, never likeliest)
-    action: Literal["argmax", "sample", "mean"] = Field(
+    #: (its pitch argmax stayed 'level' on every step: the climbs were likely, never likeliest).
+    #: 'mode': the pitch as 'mean', the yaw the expected class of its likeliest mode alone
+    #: (``pipelines.policy.mode_mean``), so that two intentions are not averaged
+    action: Literal["argmax", "sample", "mean", "mode"] = Field(
         "mean",
-        description="class from the distributions: the rounded mean, argmax, or a seeded sample",
+        description="class from the distributions: the rounded mean, argmax, a seeded sample,"
+        " or the mean with the yaw of its likeliest mode",
     )
     #: the pitch is at least the highest climb whose upper-tail probability reaches this
     #: (pipelines.policy.classes_from_probs; None: the action rule alone)
@@ -180,6 +183,9 @@ class ClosedLoopConfig(BaseModel):
     mc_samples: int | None = Field(None, ge=1, description="override of a trained policy's")
     #: gc only: the goal the policy sees is clipped to this range (m), its direction kept
     goal_clip_m: float | None = Field(None, gt=0.0)
+    #: gc only: a nearer goal is shown at this range (m), its direction kept
+    #: (``policies.GoalClipPolicy``: the pull of a near cartesian goal fades)
+    goal_floor_m: float | None = Field(None, gt=0.0)
 
 
 def validated(model: type[M], data: dict[str, Any], source: str) -> M:

@@ -2,7 +2,8 @@
 
 The policy sees the front image and the active waypoint in the body frame; classes are the
 rounded expected class of its distributions, their argmax, or a sample from a generator seeded
-by the episode's seed (``pipelines.policy.classes_from_probs``).
+by the episode's seed (``pipelines.policy.classes_from_probs``); with the rule ``mode`` the yaw
+is the expected class of its likeliest mode alone (:func:`mode_class`).
 """
 
 from __future__ import annotations
@@ -16,9 +17,24 @@ from pipelines.closedloop.env import NavEnv
 from pipelines.closedloop.errors import PolicyError
 from pipelines.closedloop.missions import Mission
 from pipelines.closedloop.policies import reset_policy
-from pipelines.policy import Policy, classes_from_probs
+from pipelines.policy import ACTION_CLASSES, N_CLASSES, Policy, classes_from_probs
 
-__all__ = ["EpisodeResult", "run_episode"]
+__all__ = ["EpisodeResult", "mode_class", "run_episode"]
+
+
+def mode_class(probs: np.ndarray, halfwidth: int = 1) -> int:
+    """The rounded expected class of the likeliest mode of a distribution over ``-3..3``: the
+    argmax class (the first where several tie) and its ``halfwidth`` neighbours on each side,
+    renormalised. A unimodal distribution gives about its rounded mean; a bimodal one the
+    mean of its larger peak, so that two intentions (turn hard to the goal, hold the course
+    over coral) are not averaged into a turn that serves neither."""
+    q = np.asarray(probs, dtype=np.float64).reshape(-1)
+    if q.shape != (N_CLASSES,) or not np.all(np.isfinite(q)) or np.any(q < 0) or q.sum() <= 0:
+        raise ValueError(f"probs must be 7 finite non-negative numbers summing above 0, got {q!r}")
+    i = int(np.argmax(q))
+    lo, hi = max(0, i - halfwidth), min(N_CLASSES, i + halfwidth + 1)
+    w = q[lo:hi]
+    return int(np.clip(np.rint(float(w @ ACTION_CLASSES[lo:hi]) / float(w.sum())), -3, 3))
 
 
 @dataclass
@@ -97,8 +113,10 @@ def run_episode(
         try:
             yaw_p, pitch_p = policy.predict(obs["image"], obs["goal"].astype(np.float64))
             yc, pc = classes_from_probs(
-                yaw_p, pitch_p, rng, mean=action == "mean", climb_tail=climb_tail
+                yaw_p, pitch_p, rng, mean=action in ("mean", "mode"), climb_tail=climb_tail
             )
+            if action == "mode":
+                yc = mode_class(yaw_p)
         except ValueError as e:
             raise PolicyError(f"{type(policy).__name__}: {e}") from e
         obs, _, term, trunc, info = env.step(np.array([yc + 3, pc + 3]))

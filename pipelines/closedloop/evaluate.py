@@ -93,7 +93,9 @@ def make_policy(name: str, run_dir: RunDirs, config: ClosedLoopConfig) -> Policy
     p = members[0] if len(members) == 1 else EnsemblePolicy(members)
     if name == "bc":
         return GoalFreePolicy(p)
-    return p if config.goal_clip_m is None else GoalClipPolicy(p, config.goal_clip_m)
+    if config.goal_clip_m is None and config.goal_floor_m is None:
+        return p
+    return GoalClipPolicy(p, config.goal_clip_m, config.goal_floor_m)
 
 
 def _world_seed(lake: Lake, config: ClosedLoopConfig) -> tuple[str, int]:

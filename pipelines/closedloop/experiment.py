@@ -56,7 +56,8 @@ __all__ = ["SCALES", "ExperimentConfig", "ExperimentSummary", "run_experiment"]
 _EVAL_FIELDS = frozenset(
     {"trials", "mission_trials", "n_waypoints", "goal_range_m", "spacing_m",
      "agreement_trials", "episode", "gc_goal_clip_m", "gc_tau", "gc_train_overrides",
-     "collision_cut_s", "gc_members", "gc_with_expert"}
+     "collision_cut_s", "gc_members", "gc_with_expert", "eval_mc_samples",
+     "gc_goal_floor_m"}
 )  # fmt: skip
 #: the code (stage packages, files) that makes the phases' data and policies
 _PHASE_CODE = ("sim", "ingest", "odometry", "relabel", "train", "policy.py",
@@ -134,10 +135,16 @@ class ExperimentConfig(BaseModel):
     spacing_m: float = Field(6.0, gt=0)
     exploration: ExplorationConfig = ExplorationConfig()
     mc_samples: int | None = Field(None, ge=1)
+    #: MC dropout samples a trained policy averages per step in the closed-loop evaluation
+    #: (None: ``mc_samples``; phase 2's runs keep ``mc_samples``)
+    eval_mc_samples: int | None = Field(None, ge=1)
     agreement_trials: int = Field(3, ge=0)
     episode: EpisodeConfig = EpisodeConfig()
     #: also evaluate gc shown goals clipped to this range (m; None: only the raw goal)
     gc_goal_clip_m: float | None = Field(None, gt=0)
+    #: gc (raw and clipped) is shown a goal nearer than this at this range, its direction
+    #: kept (m; ``ClosedLoopConfig.goal_floor_m``; None: as it is)
+    gc_goal_floor_m: float | None = Field(None, gt=0)
     #: spliced missions leave out the logged stretches this many seconds before and after
     #: each logged collision (MissionConfig.collision_cut_s)
     collision_cut_s: tuple[float, float] = (0.0, 0.0)
@@ -206,11 +213,17 @@ class ExperimentConfig(BaseModel):
         # 2 sampled / driven by the rounded mean) against 29 / 1 without; the mean-driven one's
         # gc reached 8.92 of 10 on the other build's missions (6.50 without), but on seed 2 the
         # same recipe was worse everywhere (gc 26 / 4 against 29 / 1, missions 8.67 vs 9.42): off
+        # gc_tau 105 with the goal floor of 4 m (2026-12-24; docs/experiment.md): without the
+        # floor a gc of goals farther than 90 steps circles a goal abeam within its turning
+        # circle; with it seeds 3 / 4 gave 27 / 1, 1.28x, 9.50 and 30 / 0, 1.13x, 9.25 against
+        # 28 / 1, 1.22x, 9.42 and 27 / 3, 1.05x, 8.75 at 90 steps without (chosen there); on
+        # seeds 5 / 6, held out, 28 / 2, 1.04x, 9.08 and 25 / 5, 0.97x, 7.83 against 29 / 1,
+        # 1.03x, 9.50 and 21 / 9, 0.84x, 7.92.
         return m.model_copy(update={
             "expert_logs": 12, "expert_minutes": 5.0, "explore_logs": 12,
             "explore_minutes": 5.0, "plain_logs": 2, "train_overrides": over,
             "gc_goal_clip_m": 3.0, "collision_cut_s": (6.0, 2.0), "agreement_trials": 24,
-            "mission_trials": 12,
+            "mission_trials": 12, "gc_tau": 105, "gc_goal_floor_m": 4.0,
         })  # fmt: skip
 
     @classmethod
@@ -564,7 +577,9 @@ def run_experiment(
     base = ClosedLoopConfig(
         trials=config.trials, seed=config.seed, env="reef", missions="goal", world=config.world,
         world_seed=config.seed, camera_wh=config.camera_wh, episode=ep,
-        mission=MissionConfig(goal_range_m=config.goal_range_m), mc_samples=config.mc_samples,
+        mission=MissionConfig(goal_range_m=config.goal_range_m),
+        mc_samples=config.eval_mc_samples or config.mc_samples,
+        goal_floor_m=config.gc_goal_floor_m,
     )  # fmt: skip
     t0 = time.perf_counter()
     res = {
@@ -573,11 +588,15 @@ def run_experiment(
         "direct": run_closed_loop(lake, policy="direct", config=base,
                                   json_path=out / "closed_loop_direct.json"),
     }  # fmt: skip
-    clip = config.gc_goal_clip_m
+    clip, floor = config.gc_goal_clip_m, config.gc_goal_floor_m
+    shown = {
+        "goal_clip_m": clip,
+        "goal_floor_m": None if floor is None else min(floor, clip or floor),
+    }
     if clip is not None:
         res["gc_clip"] = run_closed_loop(
             lake, policy="gc", run_dir=gc_runs, json_path=out / "closed_loop_gc_clip.json",
-            config=base.model_copy(update={"goal_clip_m": clip}),
+            config=base.model_copy(update=shown),
         )  # fmt: skip
     comparison = compare(list(res["gc"].results), list(res["direct"].results), seed=config.seed)
     if clip is not None:
@@ -607,7 +626,7 @@ def run_experiment(
     if clip is not None:
         res["gc_clip_missions"] = run_closed_loop(
             lake, policy="gc", run_dir=gc_runs, missions=missions,
-            config=mission_cfg.model_copy(update={"goal_clip_m": clip}),
+            config=mission_cfg.model_copy(update=shown),
             json_path=out / "missions_gc_clip.json",
         )  # fmt: skip
     secs["eval_missions"] = time.perf_counter() - t0

@@ -81,22 +81,33 @@ class GoalFreePolicy:
 
 
 class GoalClipPolicy:
-    """Shows the wrapped (gc) policy the goal at most ``max_range_m`` away, its direction kept:
-    hindsight goals lie at most ``tau`` control steps ahead, so a farther goal is outside
-    what the policy was trained on."""
+    """Shows the wrapped (gc) policy the goal at most ``max_range_m`` away and at least
+    ``min_range_m``, its direction kept (either None: no bound on that side). Above: hindsight
+    goals lie at most ``tau`` control steps ahead, so a farther goal is outside what the
+    policy was trained on. Below: a cartesian goal's pull on the network fades with its range,
+    and a goal abeam within the turning circle the gc holds (2.9 m at yaw class 1) is circled,
+    never reached; shown farther along its bearing it pulls as a goal at that range does."""
 
-    def __init__(self, policy: Policy, max_range_m: float) -> None:
-        if max_range_m <= 0:
-            raise PolicyError(f"goal clip range must be positive, got {max_range_m}")
+    def __init__(
+        self, policy: Policy, max_range_m: float | None, min_range_m: float | None = None
+    ) -> None:
+        for name, v in (("clip", max_range_m), ("floor", min_range_m)):
+            if v is not None and v <= 0:
+                raise PolicyError(f"goal {name} range must be positive, got {v}")
+        if max_range_m is not None and min_range_m is not None and min_range_m > max_range_m:
+            raise PolicyError(f"goal floor {min_range_m} m is beyond the clip {max_range_m} m")
         self.policy = policy
-        self.max_range_m = float(max_range_m)
+        self.max_range_m = None if max_range_m is None else float(max_range_m)
+        self.min_range_m = None if min_range_m is None else float(min_range_m)
 
     def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         if goal is not None:
             g = np.asarray(goal, dtype=np.float64)
             r = float(np.hypot(g[0], g[1]))
-            if r > self.max_range_m:
+            if self.max_range_m is not None and r > self.max_range_m:
                 goal = g * (self.max_range_m / r)
+            elif self.min_range_m is not None and 0.0 < r < self.min_range_m:
+                goal = g * (self.min_range_m / r)
         return self.policy.predict(image, goal)
 
     def reset(self) -> None:

@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env
 from pipelines.closedloop import REEF_ID
 from pipelines.closedloop.config import EpisodeConfig
 from pipelines.closedloop.episode import run_episode
+from pipelines.closedloop.errors import PolicyError
 from pipelines.closedloop.missions import Mission
 from pipelines.closedloop.policies import DirectPolicy, direct_yaw_class
 from pipelines.closedloop.reef import ReefEnv
@@ -139,6 +140,16 @@ def test_goal_clip_keeps_direction_and_caps_range() -> None:
     p.predict(np.zeros((4, 4, 3), np.uint8), np.array([1.0, 1.0]))
     np.testing.assert_allclose(seen[0], [1.2, -1.6])  # 50 m at (0.6, -0.8) -> 2 m
     np.testing.assert_allclose(seen[1], [1.0, 1.0])  # within range: unchanged
+    floor = GoalClipPolicy(Spy(), None, 4.0)  # a floor alone: far goals as they are
+    for g in ([30.0, -40.0], [0.0, 2.0], [0.0, 0.0]):
+        floor.predict(np.zeros((4, 4, 3), np.uint8), np.array(g))
+    np.testing.assert_allclose(seen[2:], [[30.0, -40.0], [0.0, 4.0], [0.0, 0.0]])
+    GoalClipPolicy(Spy(), 3.0, 3.0)  # clip and floor may meet: the goal always at 3 m
+    for args, match in (((0.0, None), "clip range must be positive"),
+                        ((None, -1.0), "floor range must be positive"),
+                        ((3.0, 4.0), "beyond the clip")):  # fmt: skip
+        with pytest.raises(PolicyError, match=match):
+            GoalClipPolicy(Spy(), *args)
 
 
 def test_ensemble_averages_its_members_and_resets_them() -> None:

@@ -16,7 +16,13 @@ def test_scales_and_phase_key() -> None:
     med = ExperimentConfig.scale("medium", seed=2)
     large = ExperimentConfig.scale("large", seed=2)
     assert large.expert_logs * large.expert_minutes == 60.0 and large.phase_key() != med.phase_key()
-    assert large.gc_tau == med.gc_tau and large.episode == med.episode  # only the data grows
+    assert large.episode == med.episode  # the data grows; the gc's goals reach farther
+    assert (med.gc_tau, med.gc_goal_floor_m, large.gc_tau, large.gc_goal_floor_m) == (
+        90,
+        None,
+        105,
+        4.0,
+    )
     assert med.seed == 2 and med.trials == 30 and med.n_waypoints == 10
     # the evaluation's fields do not change the key of the cached data and training ...
     ev = med.model_copy(update={"trials": 5, "episode": EpisodeConfig(time_slack=1.0)})
@@ -123,8 +129,9 @@ def test_overrides_set_fields_by_name_and_name_what_is_wrong() -> None:
     tau = large.with_overrides(["gc_tau=120", "gc_goal_clip_m=null"])
     assert tau.gc_tau == 120 and tau.gc_goal_clip_m is None and tau.trials == large.trials
     assert tau.phase_key() == large.phase_key() and tau.gc_key() != large.gc_key()
-    ep = large.with_overrides(['episode={"action": "argmax"}', "world=calm"])
-    assert ep.episode.action == "argmax" and ep.world == "calm"
+    ep = large.with_overrides(['episode={"action": "mode"}', "world=calm", "eval_mc_samples=1"])
+    assert ep.episode.action == "mode" and ep.world == "calm" and ep.eval_mc_samples == 1
+    assert ep.gc_key() == large.gc_key()  # the evaluation's fields keep every phase
     assert ep.episode.time_slack == large.episode.time_slack  # merged, not replaced
     cut = large.with_overrides(["collision_cut_s=[1.0, 0.5]"])
     assert cut.collision_cut_s == (1.0, 0.5)
