@@ -98,7 +98,7 @@ class EpisodeConfig(BaseModel):
     #: the 30 Reef pairs: 'mean' reached 0.97 with 0.03 collisions, 'argmax' 0.47 with 0.23
     #: (its pitch argmax stayed 'level' on every step: the climbs were likely, never likeliest).
     #: 'mode': the pitch as 'mean', the yaw the expected class of its likeliest mode alone
-    #: (``pipelines.policy.mode_mean``), so that two intentions are not averaged
+    #: (``episode.mode_class``), so that two intentions are not averaged
     action: Literal["argmax", "sample", "mean", "mode"] = Field(
         "mean",
         description="class from the distributions: the rounded mean, argmax, a seeded sample,"

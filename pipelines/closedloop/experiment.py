@@ -143,7 +143,8 @@ class ExperimentConfig(BaseModel):
     #: also evaluate gc shown goals clipped to this range (m; None: only the raw goal)
     gc_goal_clip_m: float | None = Field(None, gt=0)
     #: gc (raw and clipped) is shown a goal nearer than this at this range, its direction
-    #: kept (m; ``ClosedLoopConfig.goal_floor_m``; None: as it is)
+    #: kept (m; ``ClosedLoopConfig.goal_floor_m``; None: as it is); gc_clip's floor is at
+    #: most its clip, so with a floor past the clip gc_clip sees every goal at the clip
     gc_goal_floor_m: float | None = Field(None, gt=0)
     #: spliced missions leave out the logged stretches this many seconds before and after
     #: each logged collision (MissionConfig.collision_cut_s)

@@ -17,12 +17,8 @@ def test_scales_and_phase_key() -> None:
     large = ExperimentConfig.scale("large", seed=2)
     assert large.expert_logs * large.expert_minutes == 60.0 and large.phase_key() != med.phase_key()
     assert large.episode == med.episode  # the data grows; the gc's goals reach farther
-    assert (med.gc_tau, med.gc_goal_floor_m, large.gc_tau, large.gc_goal_floor_m) == (
-        90,
-        None,
-        105,
-        4.0,
-    )
+    assert (med.gc_tau, large.gc_tau, large.gc_goal_floor_m) == (90, 105, 4.0)
+    assert med.gc_goal_floor_m is None
     assert med.seed == 2 and med.trials == 30 and med.n_waypoints == 10
     # the evaluation's fields do not change the key of the cached data and training ...
     ev = med.model_copy(update={"trials": 5, "episode": EpisodeConfig(time_slack=1.0)})
