@@ -80,6 +80,16 @@ def closed_loop(
         str,
         typer.Option(help="class from the policy's distributions: mean | mode | argmax | sample"),
     ] = "mean",
+    behaviour: Annotated[
+        Path | None,
+        typer.Option(
+            help="gc: a bc run whose distributions, to --behaviour-weight, multiply the gc's"
+        ),
+    ] = None,
+    behaviour_weight: Annotated[float, typer.Option(help="gc: exponent of the bc's")] = 1.0,
+    behaviour_heads: Annotated[
+        str, typer.Option(help="gc: the outputs combined with the bc's: yaw,pitch | yaw | pitch")
+    ] = "yaw,pitch",
 ) -> None:
     """Drive a policy through missions; one `closed_loop` row per episode and a JSON file."""
     from pipelines.closedloop.config import ClosedLoopConfig, validated
@@ -97,6 +107,9 @@ def closed_loop(
                 "mission": {"n_waypoints": waypoints, "goal_range_m": (goal_min, goal_max)},
                 "replay": {"pose_source": pose_source}, "goal_clip_m": goal_clip,
                 "goal_floor_m": goal_floor, "episode": {"action": action},
+                "behaviour_run": None if behaviour is None else str(behaviour),
+                "behaviour_weight": behaviour_weight,
+                "behaviour_heads": [h.strip() for h in behaviour_heads.split(",") if h.strip()],
             },
             "closed-loop options",
         )  # fmt: skip

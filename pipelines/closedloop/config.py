@@ -186,6 +186,11 @@ class ClosedLoopConfig(BaseModel):
     #: gc only: a nearer goal is shown at this range (m), its direction kept
     #: (``policies.GoalClipPolicy``: the pull of a near cartesian goal fades)
     goal_floor_m: float | None = Field(None, gt=0.0)
+    #: gc only: a behaviour (bc) run whose distributions, raised to ``behaviour_weight``,
+    #: multiply the gc's (``policies.BehaviourPriorPolicy``); None: the gc alone
+    behaviour_run: str | None = None
+    behaviour_weight: float = Field(1.0, ge=0.0)
+    behaviour_heads: tuple[Literal["yaw", "pitch"], ...] = ("yaw", "pitch")
 
 
 def validated(model: type[M], data: dict[str, Any], source: str) -> M:

@@ -36,6 +36,7 @@ from pipelines.closedloop.missions import (
     splice_missions,
 )
 from pipelines.closedloop.policies import (
+    BehaviourPriorPolicy,
     DirectPolicy,
     EnsemblePolicy,
     GoalClipPolicy,
@@ -79,10 +80,12 @@ def episode_seed(seed: int, i: int) -> int:
 def make_policy(name: str, run_dir: RunDirs, config: ClosedLoopConfig) -> Policy:
     """``direct``, or a trained ``bc``/``gc`` run (``bc`` never sees the goal); several runs
     make an :class:`EnsemblePolicy` of their distributions."""
+    if name not in ("direct", "bc", "gc"):
+        raise ConfigError(f"policy must be direct, bc or gc, got {name!r}")
+    if config.behaviour_run is not None and name != "gc":
+        raise ConfigError(f"a behaviour prior multiplies a gc's distributions, not {name!r}'s")
     if name == "direct":
         return DirectPolicy(config.direct)
-    if name not in ("bc", "gc"):
-        raise ConfigError(f"policy must be direct, bc or gc, got {name!r}")
     dirs = run_dirs(run_dir)
     if not dirs:
         raise ConfigError(f"policy {name!r} needs --run RUN_DIR")
@@ -93,9 +96,12 @@ def make_policy(name: str, run_dir: RunDirs, config: ClosedLoopConfig) -> Policy
     p = members[0] if len(members) == 1 else EnsemblePolicy(members)
     if name == "bc":
         return GoalFreePolicy(p)
-    if config.goal_clip_m is None and config.goal_floor_m is None:
+    if config.goal_clip_m is not None or config.goal_floor_m is not None:
+        p = GoalClipPolicy(p, config.goal_clip_m, config.goal_floor_m)
+    if config.behaviour_run is None:
         return p
-    return GoalClipPolicy(p, config.goal_clip_m, config.goal_floor_m)
+    bc = load_trained_policy(config.behaviour_run, **opts)
+    return BehaviourPriorPolicy(p, bc, config.behaviour_weight, config.behaviour_heads)
 
 
 def _world_seed(lake: Lake, config: ClosedLoopConfig) -> tuple[str, int]:

@@ -20,6 +20,7 @@ from pipelines.closedloop.errors import PolicyError
 from pipelines.policy import Policy, one_hot
 
 __all__ = [
+    "BehaviourPriorPolicy",
     "DirectPolicy",
     "EnsemblePolicy",
     "GoalClipPolicy",
@@ -112,6 +113,49 @@ class GoalClipPolicy:
 
     def reset(self) -> None:
         reset_policy(self.policy)
+
+
+class BehaviourPriorPolicy:
+    """The gc's distributions times the behaviour policy's raised to ``weight``, renormalised
+    (a product of experts; the behaviour policy, ``bc``, never sees the goal). Where bc is sure
+    (a coral head ahead, coral to one side) it bends the gc's choice toward its own; where it is
+    unsure (over sand) the gc's pull to the goal decides. ``heads`` names the outputs so
+    combined ("yaw", "pitch"); weight 0 is the gc alone."""
+
+    def __init__(
+        self,
+        policy: Policy,
+        behaviour: Policy,
+        weight: float,
+        heads: Sequence[str] = ("yaw", "pitch"),
+    ) -> None:
+        if not (math.isfinite(weight) and weight >= 0):
+            raise PolicyError(f"behaviour weight must be finite and >= 0, got {weight}")
+        if not heads or set(heads) - {"yaw", "pitch"}:
+            raise PolicyError(f"behaviour heads must be among yaw, pitch, got {list(heads)}")
+        self.policy, self.behaviour, self.weight = policy, behaviour, float(weight)
+        self.heads = tuple(heads)
+
+    def _combine(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        logp = np.log(np.clip(np.asarray(p, np.float64), 1e-12, None))
+        logq = np.log(np.clip(np.asarray(q, np.float64), 1e-12, None))
+        z = logp + self.weight * logq
+        w = np.exp(z - z.max())
+        out: np.ndarray = w / w.sum()
+        return out
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        yaw, pitch = self.policy.predict(image, goal)
+        b_yaw, b_pitch = self.behaviour.predict(image, None)
+        if "yaw" in self.heads:
+            yaw = self._combine(yaw, b_yaw)
+        if "pitch" in self.heads:
+            pitch = self._combine(pitch, b_pitch)
+        return yaw, pitch
+
+    def reset(self) -> None:
+        reset_policy(self.policy)
+        reset_policy(self.behaviour)
 
 
 class EnsemblePolicy:

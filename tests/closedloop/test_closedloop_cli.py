@@ -52,6 +52,9 @@ def test_closed_loop_writes_rows_and_json_and_repeats(tmp_path: Path) -> None:
         (["--policy", "nope"], "direct, bc or gc"),
         (["--policy", "gc", "--run", "/nonexistent/run"], "does not exist"),
         (["--policy", "direct", "--env", "moon"], "field 'env'"),
+        (["--policy", "direct", "--behaviour", "/some/bc"], "not 'direct''s"),
+        (["--policy", "direct", "--behaviour-heads", "roll"], "behaviour_heads"),
+        (["--policy", "direct", "--behaviour-weight", "-1"], "behaviour_weight"),
     ],
 )
 def test_user_errors_exit_non_zero_with_one_line(
