@@ -1,5 +1,6 @@
 """The behaviour prior (``BehaviourPriorPolicy``): the gc's distributions times the bc's raised
-to a weight, as numbers (a product of experts) and through ``make_policy``'s config."""
+to a weight, as numbers (a product of experts), and the config's checks (the CLI's errors are in
+``test_closedloop_cli.py``)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,8 @@ class _Fixed:
     """Returns fixed distributions and keeps the goals it was shown."""
 
     def __init__(self, yaw: np.ndarray, pitch: np.ndarray) -> None:
-        self.yaw, self.pitch, self.goals = yaw, pitch, []  # type: list[object]
+        self.yaw, self.pitch = yaw, pitch
+        self.goals: list[np.ndarray | None] = []
         self.resets = 0
 
     def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
