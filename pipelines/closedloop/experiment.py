@@ -57,7 +57,7 @@ _EVAL_FIELDS = frozenset(
     {"trials", "mission_trials", "n_waypoints", "goal_range_m", "spacing_m",
      "agreement_trials", "episode", "gc_goal_clip_m", "gc_tau", "gc_train_overrides",
      "collision_cut_s", "gc_members", "gc_with_expert", "eval_mc_samples",
-     "gc_goal_floor_m"}
+     "gc_goal_floor_m", "gc_from_bc"}
 )  # fmt: skip
 #: the code (stage packages, files) that makes the phases' data and policies
 _PHASE_CODE = ("sim", "ingest", "odometry", "relabel", "train", "policy.py",
@@ -128,6 +128,10 @@ class ExperimentConfig(BaseModel):
     #: gc learns from phase 1's expert logs as well as phase 2's (hindsight goals on both;
     #: ``OUT/lake_gc``, the exploration lake itself unchanged); False: phase 2 alone, the paper
     gc_with_expert: bool = False
+    #: the gc's weights start from phase 1's bc (``TrainConfig.init``; the paper's bc
+    #: "extended" with the goal): 'full' trains everything from there, 'frozen' holds the
+    #: bc's backbone; 'none': fresh weights (measured 2026-12-24 on seeds 5 and 6, not kept)
+    gc_from_bc: Literal["none", "full", "frozen"] = "none"
     trials: int = Field(30, ge=1)
     mission_trials: int = Field(10, ge=1)
     n_waypoints: int = Field(10, ge=1)
@@ -283,6 +287,8 @@ class ExperimentConfig(BaseModel):
             key = hashlib.sha256(blob).hexdigest()[:16]
         if self.gc_with_expert:
             key = hashlib.sha256(f"{key}|with_expert".encode()).hexdigest()[:16]
+        if self.gc_from_bc != "none":
+            key = hashlib.sha256(f"{key}|from_bc={self.gc_from_bc}".encode()).hexdigest()[:16]
         if member == 0:
             return key
         return hashlib.sha256(f"{key}|member={member}".encode()).hexdigest()[:16]
@@ -559,7 +565,14 @@ def run_experiment(
 
     def train_gc(member: int) -> dict[str, Any]:
         t0 = time.perf_counter()
-        cfg = train_cfg("gc", config.gc_seed(member), data={"tau": config.gc_tau or config.tau})
+        init = (
+            {"run": bc["run_dir"], "freeze_backbone": config.gc_from_bc == "frozen"}
+            if config.gc_from_bc != "none"
+            else {}
+        )
+        cfg = train_cfg(
+            "gc", config.gc_seed(member), data={"tau": config.gc_tau or config.tau}, init=init
+        )
         gc = _call("gc training", st["run_train"], gc_lake, out_dir=out / "runs", config=cfg)
         return {"run_dir": str(gc.run_dir), "run_id": gc.run_id, "val_yaw": gc.val_acc_yaw,
                 "val_pitch": gc.val_acc_pitch, "seconds": time.perf_counter() - t0}  # fmt: skip

@@ -27,6 +27,8 @@ def _train(
     model: str | None,
     seed: int | None,
     progress: bool,
+    init_from: Path | None = None,
+    freeze_backbone: bool = False,
 ) -> None:
     from pipelines.relabel.errors import RelabelError
     from pipelines.train.config import load_config
@@ -40,6 +42,10 @@ def _train(
             over["model"] = {"kind": model}
         if seed is not None:
             over["seed"] = seed
+        if init_from is not None or freeze_backbone:
+            over["init"] = {"freeze_backbone": freeze_backbone}
+            if init_from is not None:
+                over["init"]["run"] = str(init_from)  # type: ignore[index]
         if over:
             cfg = cfg.with_overrides(**over)
         s = run_train(lake, out_dir=out, config=cfg, progress=progress)
@@ -76,11 +82,18 @@ def register(app: typer.Typer) -> None:
         model: Annotated[str | None, typer.Option(help="bc | gc")] = None,
         seed: Annotated[int | None, typer.Option(help="run seed")] = None,
         progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+        init_from: Annotated[
+            Path | None,
+            typer.Option(help="run directory whose weights start this run (a bc for a gc)"),
+        ] = None,
+        freeze_backbone: Annotated[
+            bool, typer.Option(help="hold the started backbone fixed (needs --init-from)")
+        ] = False,
     ) -> None:
         """Train a behaviour-cloning or goal-conditioned policy (one run directory)."""
         if model not in (None, "bc", "gc"):
             _fail(ValueError(f"--model must be bc or gc, got {model!r}"))
-        _train(lake, out, preset, config, model, seed, progress)
+        _train(lake, out, preset, config, model, seed, progress, init_from, freeze_backbone)
 
     @app.command("evaluate")
     def evaluate(

@@ -23,6 +23,7 @@ __all__ = [
     "AugmentConfig",
     "OptimConfig",
     "EvalConfig",
+    "InitConfig",
     "TrainConfig",
     "PRESETS",
     "preset",
@@ -136,6 +137,26 @@ class EvalConfig(_Frozen):
     smoothing_alpha: float = Field(0.5, gt=0, le=1)
 
 
+class InitConfig(_Frozen):
+    """Where the weights start: fresh (``run`` None) or from another run's selected weights.
+
+    A gc started from a bc is the paper's bc "extended" with the goal: the bc's backbone,
+    trunk and heads, the goal layer neutral (warm_start.py). The source's weights' SHA-256
+    enters the run id, so the id names what the run started from.
+    """
+
+    #: run directory whose ``model.safetensors`` starts this run; None: fresh weights
+    run: str | None = None
+    #: hold the started backbone fixed (weights and batch-norm statistics); needs ``run``
+    freeze_backbone: bool = False
+
+    @model_validator(mode="after")
+    def _check(self) -> InitConfig:
+        if self.freeze_backbone and self.run is None:
+            raise ValueError("freeze_backbone needs run (a backbone to hold)")
+        return self
+
+
 class TrainConfig(_Frozen):
     """The whole training config; `preset` names the preset it started from."""
 
@@ -148,6 +169,7 @@ class TrainConfig(_Frozen):
     augment: AugmentConfig = AugmentConfig.model_validate({})
     optim: OptimConfig = OptimConfig.model_validate({})
     eval: EvalConfig = EvalConfig.model_validate({})
+    init: InitConfig = InitConfig.model_validate({})
 
     def with_overrides(self, **changes: Any) -> TrainConfig:
         """A copy with nested changes, e.g. ``with_overrides(model={'kind': 'gc'}, seed=3)``."""

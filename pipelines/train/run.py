@@ -41,6 +41,7 @@ from pipelines.train.loss import class_weights, policy_loss
 from pipelines.train.metrics import accuracy
 from pipelines.train.model import N_CLASSES, PolicyNet, build_model
 from pipelines.train.selection import best_index, metric_value, should_stop
+from pipelines.train.warm_start import freeze_backbone, init_weights_sha256, warm_start
 from pipelines.version import PIPELINE_VERSION, code_version, environment
 
 __all__ = [
@@ -249,9 +250,10 @@ def _train(
     cfg = config.with_overrides(data={"goal_source": mode}) if config.model.kind == "gc" else config
     data = read_lake_data(lake_root, cfg.data, kind=cfg.model.kind, read_goals=mode == "table")
     chash = config_hash(cfg)
+    init_sha = init_weights_sha256(cfg.init.run) if cfg.init.run is not None else ""
     run_id = (
         f"{cfg.model.kind}-s{cfg.seed}-"
-        + hashlib.sha256(f"{chash}{data.data_hash}".encode()).hexdigest()[:10]
+        + hashlib.sha256(f"{chash}{data.data_hash}{init_sha}".encode()).hexdigest()[:10]
     )
     rd = out_dir / run_id
     cfg_json = json.dumps(cfg.model_dump(mode="json"), indent=1, sort_keys=True)
@@ -261,7 +263,12 @@ def _train(
 
     seed = cfg.seed
     model = build_model(cfg.model, seed)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    if cfg.init.run is not None:
+        warm_start(model, cfg.init.run)
+        if cfg.init.freeze_backbone:
+            freeze_backbone(model)
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(trainable, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     history: list[dict[str, Any]] = []
     start_epoch, step = 0, 0
     ckpt = rd / "checkpoint.safetensors"
@@ -324,6 +331,8 @@ def _train(
             batches = epoch_batches(len(train_ds), o.batch_size, world, seed, epoch)
             loader = epoch_loader(train_ds, batches, rank, world, cfg.data.num_workers)
             model.train()
+            if cfg.init.freeze_backbone:
+                model.backbone.eval()  # its batch-norm statistics are held too
             losses = []
             t0 = time.perf_counter()
             for batch, gb in zip(loader, batches, strict=True):
@@ -418,7 +427,7 @@ def _train(
             "split_source": data.split_source, "code_version": code_version("train"), "seed": seed,
             "world_size": world, "weights_sha256": _sha256(weights), "selected_epoch": selected,
             "select": o.select, "epochs_run": len(history), "stopped_early": stopped,
-            "environment": environment(),
+            "environment": environment(), "init_run": cfg.init.run, "init_weights_sha256": init_sha,
         }  # fmt: skip
         (rd / "run.json").write_text(json.dumps(info, indent=1, sort_keys=True))
         from pipelines.train.plots import plot_evaluation, plot_history

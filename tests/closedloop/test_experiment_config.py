@@ -50,6 +50,12 @@ def test_gc_key_follows_gc_training_only() -> None:
     assert mix.phase_key() == med.phase_key() and mix.gc_key() != med.gc_key()
     assert mix.gc_key(1) not in {med.gc_key(1), mix.gc_key()}
     assert not ExperimentConfig.scale("large").gc_with_expert  # the paper: phase 2 alone
+    # the gc started from the bc, whole or with the bc's backbone held: a gc of its own each
+    starts = {med.model_copy(update={"gc_from_bc": v}).gc_key() for v in ("none", "full", "frozen")}
+    assert len(starts) == 3 and med.gc_key() in starts
+    assert (
+        ExperimentConfig.scale("large").with_overrides(["gc_from_bc=frozen"]).gc_from_bc == "frozen"
+    )
 
 
 def test_phase_key_follows_the_code_that_makes_the_data(monkeypatch: pytest.MonkeyPatch) -> None:
