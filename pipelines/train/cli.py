@@ -43,9 +43,10 @@ def _train(
         if seed is not None:
             over["seed"] = seed
         if init_from is not None or freeze_backbone:
-            over["init"] = {"freeze_backbone": freeze_backbone}
+            init: dict[str, object] = {"freeze_backbone": freeze_backbone}
             if init_from is not None:
-                over["init"]["run"] = str(init_from)  # type: ignore[index]
+                init["run"] = str(init_from)
+            over["init"] = init
         if over:
             cfg = cfg.with_overrides(**over)
         s = run_train(lake, out_dir=out, config=cfg, progress=progress)

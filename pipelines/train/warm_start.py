@@ -30,8 +30,9 @@ def init_weights_sha256(run_dir: str | Path) -> str:
 def warm_start(model: PolicyNet, run_dir: str | Path) -> None:
     """Copy the run's weights into ``model`` (in place); what the run lacks starts neutral.
 
-    The source must have the same backbone width, hidden units and input size class: a bc or
-    a gc for a gc, a bc for a bc. A gc source for a bc is refused (its trunk reads the goal).
+    The source must have the same backbone width and hidden units (its image size may
+    differ: the backbone pools globally). A bc starts a bc or a gc; a gc starts a gc of the
+    same goal combination. A gc source for a bc is refused (its trunk reads the goal).
     """
     from pipelines.train.run import load_model
 
@@ -41,6 +42,11 @@ def warm_start(model: PolicyNet, run_dir: str | Path) -> None:
         raise ConfigError(f"init.run: {e}") from None
     if src.kind == "gc" and model.kind == "bc":
         raise ConfigError(f"init.run: {run_dir} is a gc run; a bc cannot start from it")
+    if src.kind == "gc" and src.combine_mode != model.combine_mode:
+        raise ConfigError(
+            f"init.run: {run_dir} combines the goal by {src.combine_mode}, this run by "
+            f"{model.combine_mode}"
+        )
     if src.backbone.out_features != model.backbone.out_features or src.hidden != model.hidden:
         raise ConfigError(
             f"init.run: {run_dir} has width/hidden {src.backbone.out_features}/{src.hidden}, "

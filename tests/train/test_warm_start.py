@@ -88,6 +88,10 @@ def test_frozen_backbone_stays_the_bcs_and_the_run_records_its_start(
             assert torch.equal(held[k], v), k
     assert any(not torch.equal(moved[k], v) for k, v in bc.items() if k.startswith("backbone."))
     assert not torch.equal(held["trunk.layer.weight"], bc["trunk.layer.weight"])
+    gc_cfg = load_model(frozen.run_dir)[1].model
+    concat = build_model(gc_cfg.model_copy(update={"goal_combine": "concat"}), 0)
+    with pytest.raises(ConfigError, match="combines the goal by multiply, this run by concat"):
+        warm_start(concat, frozen.run_dir)
     info = json.loads((frozen.run_dir / "run.json").read_text())
     assert info["init_run"] == str(bc_run)
     assert (
