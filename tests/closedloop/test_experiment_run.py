@@ -8,9 +8,12 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import polars as pl
 import pytest
 
+from pipelines.closedloop.config import ClosedLoopConfig
+from pipelines.closedloop.evaluate import make_policy
 from pipelines.closedloop.experiment import ExperimentConfig, run_experiment
 from storage import Lake
 
@@ -74,6 +77,30 @@ def test_quick_experiment_reports_every_phase_and_reruns_from_its_caches(tmp_pat
     lin4 = json.loads(s4.report.read_text())["lineage"]["gc_members"][0]
     assert lin4["data_hash"] != lin["gc_members"][0]["data_hash"]
     assert s4.runs["gc"] != s.runs["gc"] and Path(s4.runs["gc"]).parent == out / "runs"
+
+    # the gc started from the bc, its backbone held: phases 1 and 2 reused, another gc
+    warm: list[str] = []
+    s6 = run_experiment(lake, out_dir=out, config=cfg.model_copy(update={"gc_from_bc": "frozen"}),
+                        log=warm.append)  # fmt: skip
+    assert sum("reusing" in m for m in warm) == 2 and s6.runs["gc"] != s.runs["gc"]
+    info = json.loads((Path(s6.runs["gc"]) / "run.json").read_text())
+    assert info["init_run"] == s.runs["bc"]
+
+    # the bc as a prior on these real runs: the gc's yaw times the bc's ** 0.5, the pitch the gc's
+    opts = ClosedLoopConfig(mc_samples=4, seed=3)
+    prior = make_policy("gc", s.runs["gc"], opts.model_copy(update={
+        "behaviour_run": s.runs["bc"], "behaviour_weight": 0.5, "behaviour_heads": ("yaw",)}))  # fmt: skip
+    gc, bc = make_policy("gc", s.runs["gc"], opts), make_policy("bc", s.runs["bc"], opts)
+    w, h = cfg.camera_wh
+    image = np.random.default_rng(0).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    goal = np.array([6.0, -2.0])
+    (py, pp), (gy, gp), (by, _) = (
+        prior.predict(image, goal),
+        gc.predict(image, goal),
+        bc.predict(image, None),
+    )
+    np.testing.assert_allclose(py, gy * by**0.5 / np.sum(gy * by**0.5), rtol=1e-5)
+    np.testing.assert_allclose(pp, gp, rtol=1e-6)
 
 
 @pytest.mark.slow
