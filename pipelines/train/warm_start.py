@@ -7,7 +7,6 @@ so the untrained gc is exactly the bc for every goal and training adds the goal 
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import torch
@@ -20,9 +19,11 @@ __all__ = ["warm_start", "freeze_backbone", "init_weights_sha256"]
 
 def init_weights_sha256(run_dir: str | Path) -> str:
     """SHA-256 (hex) of the run's selected weights (``model.safetensors``)."""
+    from pipelines.train.run import _sha256
+
     path = Path(run_dir) / "model.safetensors"
     try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
+        return _sha256(path)
     except OSError as e:
         raise ConfigError(f"init.run: {path}: {e.strerror}; is it a finished run?") from None
 
@@ -52,7 +53,7 @@ def warm_start(model: PolicyNet, run_dir: str | Path) -> None:
             f"init.run: {run_dir} has width/hidden {src.backbone.out_features}/{src.hidden}, "
             f"this run {model.backbone.out_features}/{model.hidden}"
         )
-    state = model.state_dict()
+    state = model.state_dict()  # the model's own tensors: the copies below go in place
     with torch.no_grad():
         for k, v in src.state_dict().items():
             if k not in state:
@@ -69,7 +70,6 @@ def warm_start(model: PolicyNet, run_dir: str | Path) -> None:
         if model.goal_fc is not None and src.goal_fc is None and model.combine_mode == "multiply":
             model.goal_fc.weight.zero_()
             model.goal_fc.bias.fill_(1.0)
-    model.load_state_dict(state)
 
 
 def freeze_backbone(model: PolicyNet) -> None:
