@@ -103,6 +103,12 @@ class OptimConfig(_Frozen):
     batch_size: int = Field(32, ge=1)
     lr: float = Field(1e-3, gt=0)
     weight_decay: float = Field(0.0, ge=0)
+    #: learning rate over the run's optimiser steps: 'constant' (``lr`` throughout) or
+    #: 'cosine', ``lr (f + (1 - f) (1 + cos(pi s / S)) / 2)`` at step s of S = epochs x
+    #: batches per epoch, f = ``lr_min_fraction`` (schedule.lr_at; a function of the step
+    #: alone, so a resumed run goes on where it stopped)
+    lr_schedule: Literal["constant", "cosine"] = "constant"
+    lr_min_fraction: float = Field(0.0, ge=0, le=1)
     label_smoothing: float = Field(0.1, ge=0, lt=1)
     #: weight of the Concrete Dropout regulariser L_reg
     lambda_1: float = Field(1.0, ge=0)

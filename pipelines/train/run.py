@@ -40,6 +40,7 @@ from pipelines.train.lake_io import read_lake_data, write_run_row
 from pipelines.train.loss import class_weights, policy_loss
 from pipelines.train.metrics import accuracy
 from pipelines.train.model import N_CLASSES, PolicyNet, build_model
+from pipelines.train.schedule import lr_at, steps_per_epoch
 from pipelines.train.selection import best_index, metric_value, should_stop
 from pipelines.train.warm_start import freeze_backbone, init_weights_sha256, warm_start
 from pipelines.version import PIPELINE_VERSION, code_version, environment
@@ -121,7 +122,7 @@ def epoch_batches(n: int, batch: int, world: int, seed: int, epoch: int) -> list
     perm = np.random.Generator(
         np.random.PCG64(np.random.SeedSequence([seed, epoch, 7]))
     ).permutation(n)
-    nb = max(1, n // batch)
+    nb = steps_per_epoch(n, batch)
     out = [perm[i * batch : (i + 1) * batch] for i in range(nb)]
     return [b[: len(b) - len(b) % world] for b in out if len(b) >= world]
 
@@ -313,6 +314,7 @@ def _train(
         else None
     )
     images, train_time = 0, 0.0
+    total_steps = o.epochs * steps_per_epoch(len(train_ds), o.batch_size)
 
     bar = _progress(progress and rank == 0)
     task = (
@@ -336,6 +338,8 @@ def _train(
             losses = []
             t0 = time.perf_counter()
             for batch, gb in zip(loader, batches, strict=True):
+                for group in opt.param_groups:
+                    group["lr"] = lr_at(o, step, total_steps)
                 losses.append(
                     train_step(
                         model,
