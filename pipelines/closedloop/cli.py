@@ -142,6 +142,10 @@ def explore_logs(
         bool,
         typer.Option(help="the expert turns away from terrain too steep to climb in time"),
     ] = False,
+    ceiling: Annotated[
+        float | None,
+        typer.Option(help="the expert dives back higher than this above the reef (m)"),
+    ] = None,
 ) -> None:
     """Swim a trained policy with exploration in the simulator and write MCAP logs."""
     from pipelines.closedloop.collect import CollectConfig, simulate_exploration_logs
@@ -158,6 +162,7 @@ def explore_logs(
                 "explore": explore,
                 "fence_margin_m": fence,
                 "obstacle_shield": shield,
+                "altitude_ceiling_m": ceiling,
             },
             "explore-logs options",
         )

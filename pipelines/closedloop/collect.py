@@ -54,6 +54,9 @@ class CollectConfig(BaseModel):
     #: where terrain ahead is too steep to climb in time the expert's avoidance turn steers
     #: (``SimConfig.obstacle_shield``; logged as source 'expert'); False: none, the paper
     obstacle_shield: bool = False
+    #: higher than this above the terrain below (m) the expert's terrain following steers the
+    #: pitch (``SimConfig.altitude_ceiling_m``; logged as source 'expert'); None: none, the paper
+    altitude_ceiling_m: float | None = Field(None, gt=0.0)
     #: the expert labels every frame the policy saw (``pipelines.sim.simulate_log(label=True)``:
     #: a Parquet file beside each log, ``pipelines.sim.label_path``); the log keeps what ran
     label: bool = False
@@ -187,6 +190,8 @@ def simulate_exploration_logs(
     )
     if config.obstacle_shield:
         guards["obstacle_shield"] = True
+    if config.altitude_ceiling_m is not None:
+        guards["altitude_ceiling_m"] = config.altitude_ceiling_m
     if guards:
         sim_config = (sim_config or sim.SimConfig()).model_copy(update=guards)
     hz = float(sim_config.control_hz) if sim_config is not None else 6.0

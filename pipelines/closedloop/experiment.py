@@ -111,6 +111,9 @@ class ExperimentConfig(BaseModel):
     #: phase 2's runs turn away from terrain too steep to climb in time (the expert's
     #: avoidance, ``CollectConfig.obstacle_shield``); False: none, the paper
     explore_shield: bool = False
+    #: phase 2's runs dive back, by the expert's terrain following, where they are higher than
+    #: this above the reef (m; ``CollectConfig.altitude_ceiling_m``); None: no ceiling, the paper
+    explore_ceiling_m: float | None = Field(None, gt=0.0)
     #: how bc's distributions become classes in phase 2's runs (``CollectConfig.action``):
     #: 'sample', a seeded draw, or 'mean', the rounded expected class the episodes drive with
     explore_action: Literal["sample", "mean"] = "sample"
@@ -513,6 +516,7 @@ def run_experiment(
             first_run=100, world=config.world, exploration=config.exploration,
             mc_samples=config.mc_samples, fence_margin_m=config.explore_fence_m,
             obstacle_shield=config.explore_shield, action=config.explore_action,
+            altitude_ceiling_m=config.explore_ceiling_m,
         )  # fmt: skip
         explore_logs = simulate_exploration_logs(
             out / "logs" / "explore", bc["run_dir"], config=collect, sim_config=sim_cfg,

@@ -40,6 +40,13 @@ def simulate_logs(
             "expert's avoidance turn steers (logged as source 'expert')"
         ),
     ] = False,
+    ceiling: Annotated[
+        float | None,
+        typer.Option(
+            help="with --policy RUN: higher than this above the terrain below (m) the "
+            "expert's terrain following steers the pitch (logged as source 'expert')"
+        ),
+    ] = None,
     preview: Annotated[bool, typer.Option(help="also write a PNG contact sheet per log")] = False,
 ) -> None:
     """Swim runs in a seeded reef and write one ROS 2 MCAP log per run."""
@@ -68,12 +75,15 @@ def simulate_logs(
             "[red]error:[/red] --shield needs --policy RUN_DIR (the expert avoids anyway)"
         )
         raise typer.Exit(2)
+    if ceiling is not None and (policy == "expert" or ceiling <= 0):
+        console.print("[red]error:[/red] --ceiling needs --policy RUN_DIR and a height > 0 m")
+        raise typer.Exit(2)
     if minutes <= 0 or n_logs < 1 or seed < 0:
         console.print("[red]error:[/red] --minutes must be > 0, --n-logs >= 1, --seed >= 0")
         raise typer.Exit(2)
     if policy != "expert":
         _simulate_policy_logs(
-            out, Path(policy), seed, minutes, world, n_logs, explore, fence, shield
+            out, Path(policy), seed, minutes, world, n_logs, explore, fence, shield, ceiling
         )
         return
     try:
@@ -115,6 +125,7 @@ def _simulate_policy_logs(
     explore: bool,
     fence: float | None = None,
     shield: bool = False,
+    ceiling: float | None = None,
 ) -> None:
     """A trained policy drives (with exploration: the paper's phase-2 collection; each logged
     action's source is 'exploration' where the exploration action was taken, else 'policy')."""
@@ -125,7 +136,7 @@ def _simulate_policy_logs(
     try:
         cfg = CollectConfig(
             seed=seed, minutes=minutes, n_logs=n_logs, world=world, explore=explore,
-            fence_margin_m=fence, obstacle_shield=shield,
+            fence_margin_m=fence, obstacle_shield=shield, altitude_ceiling_m=ceiling,
         )  # fmt: skip
         paths = simulate_exploration_logs(out, run, config=cfg)
     except (ClosedLoopError, SimError, OSError) as exc:

@@ -166,6 +166,13 @@ class SimConfig(BaseModel):
         description="a policy's run: closer than this to the world's edge the expert's "
         "turn-back rule steers the yaw (logged with source 'expert'), a survey's geofence",
     )
+    altitude_ceiling_m: float | None = Field(
+        default=None,
+        gt=0.0,
+        description="a policy's run: higher than this above the terrain below (m) the expert's "
+        "terrain following steers the pitch (logged with source 'expert'), a survey's altitude "
+        "envelope",
+    )
     obstacle_shield: bool = Field(
         default=False,
         description="a policy's run: where terrain ahead is too steep to climb in time (a coral "

@@ -13,7 +13,14 @@ from pipelines.sim.config import SimConfig
 from pipelines.sim.robot import RobotState
 from pipelines.sim.world import World
 
-__all__ = ["Expert", "ExpertConfig", "avoid_classes", "edge_bearing", "fence_yaw_class"]
+__all__ = [
+    "Expert",
+    "ExpertConfig",
+    "avoid_classes",
+    "edge_bearing",
+    "fence_yaw_class",
+    "follow_pitch_class",
+]
 
 
 @dataclass(frozen=True)
@@ -119,18 +126,40 @@ class Expert:
                 self.ecfg.yaw_kp * err + self.ecfg.yaw_kd * de + self.ecfg.yaw_ki * self._integral
             )
             yaw_cls = int(np.clip(round(rate / math.radians(rc.yaw_rate_per_class_deg)), -3, 3))
-        # terrain following: clear the highest terrain ahead by the altitude set point
         ahead, need = _climb_needed(self.world, s, self.ecfg)
-        angle = np.arctan2(need, np.maximum(ahead, self.ecfg.pitch_lookahead_m))
-        want = float(angle.max())
+        pitch_cls = _follow_class(self.cfg, s, ahead, need, self.ecfg)
         max_pitch = 3 * math.radians(rc.pitch_per_class_deg)
-        floor = -(s.position[2] + rc.min_depth_m + 1.0)  # stay 1 m below the depth limit
-        if floor < 0:
-            want = min(want, math.atan2(-floor, self.ecfg.pitch_lookahead_m))
-        want = float(np.clip(want, -max_pitch, max_pitch))
-        pitch_cls = int(np.clip(round(want / math.radians(rc.pitch_per_class_deg)), -3, 3))
         avoid = _avoidance(self.world, s, ahead, need, max_pitch)
         return avoid if avoid is not None else (yaw_cls, pitch_cls)
+
+
+def _follow_class(
+    cfg: SimConfig, s: RobotState, ahead: np.ndarray, need: np.ndarray, ecfg: ExpertConfig
+) -> int:
+    """Pitch class (-3..3) of the expert's terrain following: clear the highest terrain
+    ahead by the altitude set point, staying 1 m below the depth limit."""
+    rc = cfg.robot
+    angle = np.arctan2(need, np.maximum(ahead, ecfg.pitch_lookahead_m))
+    want = float(angle.max())
+    max_pitch = 3 * math.radians(rc.pitch_per_class_deg)
+    floor = -(s.position[2] + rc.min_depth_m + 1.0)
+    if floor < 0:
+        want = min(want, math.atan2(-floor, ecfg.pitch_lookahead_m))
+    want = float(np.clip(want, -max_pitch, max_pitch))
+    return int(np.clip(round(want / math.radians(rc.pitch_per_class_deg)), -3, 3))
+
+
+def follow_pitch_class(
+    world: World,
+    cfg: SimConfig,
+    s: RobotState,
+    ecfg: ExpertConfig = ExpertConfig(),  # noqa: B008
+) -> int:
+    """The expert's terrain-following pitch class alone (-3..3; a dive where the robot is
+    far above the reef). In a policy's run it is the simulator's altitude ceiling
+    (``SimConfig.altitude_ceiling_m``)."""
+    ahead, need = _climb_needed(world, s, ecfg)
+    return _follow_class(cfg, s, ahead, need, ecfg)
 
 
 def _climb_needed(world: World, s: RobotState, ecfg: ExpertConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -20,7 +20,7 @@ from pipelines.sim.camera import R_BC, intrinsics
 from pipelines.sim.config import SimConfig
 from pipelines.sim.env import GoalSequence, SimEnv
 from pipelines.sim.errors import PolicyOutputError
-from pipelines.sim.expert import Expert, avoid_classes, fence_yaw_class
+from pipelines.sim.expert import Expert, avoid_classes, fence_yaw_class, follow_pitch_class
 from pipelines.sim.messages import TOPICS, MessageFactory
 from pipelines.sim.world import World
 
@@ -210,6 +210,8 @@ def swim(
                     back = fence_yaw_class(world, cfg, s, cfg.fence_margin_m)
                     if back is not None:
                         yc, step_source = back, "expert"
+                if cfg.altitude_ceiling_m is not None and alt[k] > cfg.altitude_ceiling_m:
+                    pc, step_source = follow_pitch_class(world, cfg, s), "expert"
                 if cfg.obstacle_shield:
                     avoid = avoid_classes(world, cfg, s)
                     if avoid is not None:
@@ -245,6 +247,8 @@ def swim(
             guards: dict[str, str] = {}  # what steered a policy's run besides the policy
             if policy is not None and cfg.fence_margin_m is not None:
                 guards["fence_margin_m"] = repr(float(cfg.fence_margin_m))
+            if policy is not None and cfg.altitude_ceiling_m is not None:
+                guards["altitude_ceiling_m"] = repr(float(cfg.altitude_ceiling_m))
             if policy is not None and cfg.obstacle_shield:
                 guards["obstacle_shield"] = "true"
             for name, rec in _metadata(env, source).items():

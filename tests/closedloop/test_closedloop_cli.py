@@ -72,6 +72,7 @@ def test_user_errors_exit_non_zero_with_one_line(
         (["--policy", "/nonexistent/run", "--explore"], "neither 'expert' nor a run directory"),
         (["--fence", "12"], "--fence needs --policy RUN_DIR"),
         (["--shield"], "--shield needs --policy RUN_DIR"),
+        (["--ceiling", "4"], "--ceiling needs --policy RUN_DIR"),
     ],
 )
 def test_simulate_logs_policy_errors(tmp_path: Path, args: list[str], message: str) -> None:

@@ -131,6 +131,36 @@ def test_shielded_steps_keep_the_expert_source(tmp_path: Path, world: object) ->
     assert json.loads(meta["nav2goal.run"]["collisions_json"]) == []
 
 
+class SureClimber(Sure):
+    """:class:`Sure`, always pitching up: it climbs away from the reef."""
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        return super().predict(image, goal)[0], one_hot(2)
+
+
+def test_ceiling_steps_keep_the_expert_source(tmp_path: Path, world: object) -> None:
+    """With ``altitude_ceiling_m`` the steps the expert's terrain following took over are
+    logged as 'expert' with a dive (the source rewrite keeps them); the policy's own climb
+    drives the others."""
+    from mcap_ros2.reader import read_ros2_messages
+
+    from pipelines.closedloop.collect import exploring_policy
+
+    cfg = CollectConfig(seed=3, minutes=1.0, n_logs=1, altitude_ceiling_m=3.0)
+    sim = SMALL.model_copy(update={"render_down": False})
+    pol = exploring_policy(SureClimber(), cfg.exploration)
+    (path,) = simulate_exploration_logs(tmp_path, pol, config=cfg, sim_config=sim, world=world)
+    logged = [m.ros_msg for m in read_ros2_messages(str(path), topics=["/cmd/action"])]
+    capped = [i for i, m in enumerate(logged) if m.source == "expert"]
+    assert capped, "a climber passes 3 m within a minute"
+    assert all(logged[i].pitch_class < 0 for i in capped)
+    others = [i for i in range(len(logged)) if i not in capped]
+    assert all(logged[i].pitch_class == 2 for i in others)
+    with path.open("rb") as f:
+        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    assert meta["nav2goal.run"]["altitude_ceiling_m"] == "3.0"
+
+
 def test_labelled_runs_log_what_ran_and_the_expert_labels_every_frame(
     tmp_path: Path, world: object
 ) -> None:

@@ -178,6 +178,30 @@ def test_obstacle_shield_keeps_a_diving_policy_off_the_reef(calm_world: World) -
     assert np.ptp(runs[True].trajectory[:, 0]) + np.ptp(runs[True].trajectory[:, 1]) > 20.0
 
 
+class Climber:
+    """A policy that never turns and always pitches up: it climbs away from the reef."""
+
+    def predict(self, image: np.ndarray, goal: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        return one_hot(0), one_hot(2)
+
+
+@pytest.mark.slow
+def test_altitude_ceiling_holds_a_climbing_policy_near_the_reef(calm_world: World) -> None:
+    """Without the ceiling a climbing swimmer rises to the surface; with it the expert's
+    terrain following dives it back each time it passes the ceiling and hands the pitch
+    back, so it stays within a metre or so of the ceiling."""
+    cam = SimConfig().front.model_copy(update={"width": 16, "height": 12})
+    free = SimConfig(render_down=False, front=cam, fence_margin_m=12.0)
+    capped = free.model_copy(update={"altitude_ceiling_m": 4.0})
+    runs = {c.altitude_ceiling_m: swim(calm_world, seed=2, seconds=120.0, policy=Climber(),
+                                       config=c)
+            for c in (free, capped)}  # fmt: skip
+    assert np.max(runs[None].altitude_m) > 8.0
+    assert np.max(runs[4.0].altitude_m[60:]) < 5.5
+    assert np.quantile(runs[4.0].altitude_m[60:], 0.5) > 2.5  # the climber drives below it
+    assert runs[4.0].collisions == 0
+
+
 def test_fence_needs_a_positive_margin() -> None:
     with pytest.raises(ValueError, match="fence_margin_m"):
         SimConfig(fence_margin_m=0.0)
