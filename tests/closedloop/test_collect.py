@@ -4,6 +4,7 @@ and writes real MCAP logs; the same seeds give the same bytes, another explorati
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -104,29 +105,39 @@ class SureDiver(Sure):
         return super().predict(image, goal)[0], one_hot(-2)
 
 
+def _guarded_minute(
+    tmp_path: Path, world: object, policy: Sure, **guard: Any
+) -> tuple[list[Any], list[Any], dict[str, dict[str, str]]]:
+    """One simulated minute of ``policy`` with exploration and the simulator guard ``guard``
+    (a ``CollectConfig`` field): the logged ``/cmd/action`` messages, the exploration
+    wrapper's history and the log's metadata records."""
+    from mcap_ros2.reader import read_ros2_messages
+
+    from pipelines.closedloop.collect import exploring_policy
+
+    cfg = CollectConfig(seed=3, minutes=1.0, n_logs=1, **guard)
+    sim = SMALL.model_copy(update={"render_down": False})
+    pol = exploring_policy(policy, cfg.exploration)
+    (path,) = simulate_exploration_logs(tmp_path, pol, config=cfg, sim_config=sim, world=world)
+    logged = [m.ros_msg for m in read_ros2_messages(str(path), topics=["/cmd/action"])]
+    with path.open("rb") as f:
+        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    return logged, list(pol.history), meta
+
+
 def test_shielded_steps_keep_the_expert_source(tmp_path: Path, world: object) -> None:
     """With ``obstacle_shield`` the steps the expert's avoidance took over are logged as
     'expert' with its full climb (the source rewrite keeps them), the others keep the
     wrapper's sources, and the diving policy never touches the reef."""
     import json
 
-    from mcap_ros2.reader import read_ros2_messages
-
-    from pipelines.closedloop.collect import exploring_policy
-
-    cfg = CollectConfig(seed=3, minutes=1.0, n_logs=1, obstacle_shield=True)
-    sim = SMALL.model_copy(update={"render_down": False})
-    pol = exploring_policy(SureDiver(), cfg.exploration)
-    (path,) = simulate_exploration_logs(tmp_path, pol, config=cfg, sim_config=sim, world=world)
-    logged = [m.ros_msg for m in read_ros2_messages(str(path), topics=["/cmd/action"])]
+    logged, history, meta = _guarded_minute(tmp_path, world, SureDiver(), obstacle_shield=True)
     shielded = [i for i, m in enumerate(logged) if m.source == "expert"]
     assert shielded, "a diver meets the reef within a minute"
     assert all(logged[i].pitch_class == 3 and abs(logged[i].yaw_class) == 3 for i in shielded)
     others = [i for i in range(len(logged)) if i not in shielded]
-    assert all(logged[i].source == pol.history[i].source for i in others)
+    assert all(logged[i].source == history[i].source for i in others)
     assert all(logged[i].pitch_class == -2 for i in others)  # the policy drives between
-    with path.open("rb") as f:
-        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
     assert meta["nav2goal.run"]["obstacle_shield"] == "true"
     assert json.loads(meta["nav2goal.run"]["collisions_json"]) == []
 
@@ -142,22 +153,13 @@ def test_ceiling_steps_keep_the_expert_source(tmp_path: Path, world: object) -> 
     """With ``altitude_ceiling_m`` the steps the expert's terrain following took over are
     logged as 'expert' with a dive (the source rewrite keeps them); the policy's own climb
     drives the others."""
-    from mcap_ros2.reader import read_ros2_messages
-
-    from pipelines.closedloop.collect import exploring_policy
-
-    cfg = CollectConfig(seed=3, minutes=1.0, n_logs=1, altitude_ceiling_m=3.0)
-    sim = SMALL.model_copy(update={"render_down": False})
-    pol = exploring_policy(SureClimber(), cfg.exploration)
-    (path,) = simulate_exploration_logs(tmp_path, pol, config=cfg, sim_config=sim, world=world)
-    logged = [m.ros_msg for m in read_ros2_messages(str(path), topics=["/cmd/action"])]
+    logged, history, meta = _guarded_minute(tmp_path, world, SureClimber(), altitude_ceiling_m=3.0)
     capped = [i for i, m in enumerate(logged) if m.source == "expert"]
     assert capped, "a climber passes 3 m within a minute"
     assert all(logged[i].pitch_class < 0 for i in capped)
     others = [i for i in range(len(logged)) if i not in capped]
+    assert all(logged[i].source == history[i].source for i in others)
     assert all(logged[i].pitch_class == 2 for i in others)
-    with path.open("rb") as f:
-        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
     assert meta["nav2goal.run"]["altitude_ceiling_m"] == "3.0"
 
 
