@@ -70,7 +70,9 @@ _PHASE1_FIELDS = frozenset(
 )  # fmt: skip
 _PHASE1_CODE = ("sim", "ingest", "odometry", "relabel", "train", "policy.py")
 #: phase 1's second round (labelled runs of the first bc) adds these fields and this code
-_LABEL_FIELDS = frozenset({"label_logs", "label_minutes", "label_fence_m", "label_action"})
+_LABEL_FIELDS = frozenset(
+    {"label_logs", "label_minutes", "label_fence_m", "label_ceiling_m", "label_action"}
+)
 _LABEL_CODE = ("closedloop/collect.py",)
 
 
@@ -98,6 +100,10 @@ class ExperimentConfig(BaseModel):
     label_minutes: float = Field(5.0, gt=0)
     #: the labelled runs turn back closer than this to the world's edge (m); None: no fence
     label_fence_m: float | None = Field(None, gt=0.0)
+    #: the labelled runs dive back, by the expert's terrain following, where they are higher
+    #: than this above the reef (m; ``CollectConfig.altitude_ceiling_m``), so the expert labels
+    #: the first bc near the reef; None: no ceiling
+    label_ceiling_m: float | None = Field(None, gt=0.0)
     #: how the first bc's distributions become its classes in the labelled runs
     #: (``CollectConfig.action``): 'mean', as the closed-loop episodes drive it, so the expert
     #: labels the states the deployed policy meets; 'sample', a seeded draw
@@ -482,6 +488,7 @@ def run_experiment(
             seed=config.seed, minutes=config.label_minutes, n_logs=config.label_logs,
             first_run=200, world=config.world, explore=False, mc_samples=config.mc_samples,
             fence_margin_m=config.label_fence_m, label=True, action=config.label_action,
+            altitude_ceiling_m=config.label_ceiling_m,
         )  # fmt: skip
         runs = simulate_exploration_logs(
             out / "logs" / "label", bc0["run_dir"], config=collect, sim_config=sim_cfg,

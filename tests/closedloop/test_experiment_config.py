@@ -109,7 +109,7 @@ def test_label_round_keeps_the_expert_logs_and_first_bc() -> None:
     phase 1's expert logs and first bc; phase 1's fields change all three keys."""
     med = ExperimentConfig.scale("medium").model_copy(update={"label_logs": 2})
     for change in ({"label_logs": 3}, {"label_minutes": 1.0}, {"label_fence_m": 12.0},
-                   {"label_action": "sample"}):  # fmt: skip
+                   {"label_ceiling_m": 4.0}, {"label_action": "sample"}):  # fmt: skip
         other = med.model_copy(update=change)
         assert other.phase1_key() == med.phase1_key(), change
         assert other.label_key() != med.label_key(), change

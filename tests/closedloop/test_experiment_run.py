@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
+from mcap.reader import make_reader
 
 from pipelines.closedloop.config import ClosedLoopConfig
 from pipelines.closedloop.evaluate import make_policy
@@ -107,7 +108,9 @@ def test_quick_experiment_reports_every_phase_and_reruns_from_its_caches(tmp_pat
 def test_quick_experiment_with_the_labelled_round(tmp_path: Path) -> None:
     """Phase 1's labelled round at the toy scale: the first bc's runs labelled by the expert,
     bc trained again on both (its own test: the main quick test is long already)."""
-    cfg = ExperimentConfig.quick(seed=0).model_copy(update={"label_logs": 1})
+    cfg = ExperimentConfig.quick(seed=0).model_copy(
+        update={"label_logs": 1, "label_ceiling_m": 3.5}
+    )
     lake, out = tmp_path / "lake", tmp_path / "out"
     lab: list[str] = []
     s5 = run_experiment(lake, out_dir=out, config=cfg, log=lab.append)
@@ -118,6 +121,10 @@ def test_quick_experiment_with_the_labelled_round(tmp_path: Path) -> None:
     assert 0 < n_label < samples.height  # the expert's own logs keep their actions
     assert set(samples.filter(pl.col("label_source") == "label")["action_source"]) == {"policy"}
     assert s5.runs["bc"] != first["run_dir"] and Path(s5.runs["bc"]).parent == out / "runs"
+    (label_log,) = sorted((out / "logs" / "label").glob("*.mcap"))
+    with label_log.open("rb") as f:  # the labelled runs swam under the ceiling
+        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    assert meta["nav2goal.run"]["altitude_ceiling_m"] == "3.5"
 
 
 def test_a_rebuilt_phase_empties_only_a_lake_of_its_own_logs(tmp_path: Path) -> None:
