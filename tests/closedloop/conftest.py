@@ -10,6 +10,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from pipelines.closedloop.config import EpisodeConfig
 from pipelines.closedloop.missions import Mission
@@ -20,6 +21,12 @@ from storage import Lake
 
 WORLD = {"preset": "calm", "seed": 3, "overrides": {"cell_m": 0.25}}
 SMALL = SimConfig(front=CameraConfig(width=48, height=36), down=CameraConfig(width=48, height=36))
+
+
+def mcap_metadata(path: Path) -> dict[str, dict[str, str]]:
+    """The metadata records of MCAP log ``path``, by name."""
+    with path.open("rb") as f:
+        return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
 
 
 class BrightSidePolicy:

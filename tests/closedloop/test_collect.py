@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from pipelines.closedloop.collect import CollectConfig, simulate_exploration_logs
 from pipelines.closedloop.config import ExplorationConfig
 from pipelines.policy import one_hot
-from tests.closedloop.conftest import SMALL
+from tests.closedloop.conftest import SMALL, mcap_metadata
 
 pytestmark = pytest.mark.slow
 
@@ -76,7 +76,6 @@ def test_fenced_steps_keep_the_expert_source(tmp_path: Path, world: object) -> N
     rewrite after the run keeps them); the others carry the exploration wrapper's source."""
     import json
 
-    from mcap.reader import make_reader
     from mcap_ros2.reader import read_ros2_messages
 
     from pipelines.closedloop.collect import exploring_policy
@@ -91,8 +90,7 @@ def test_fenced_steps_keep_the_expert_source(tmp_path: Path, world: object) -> N
     assert fenced, "a straight swimmer for 3 min meets the fence"
     assert all(logged[i] == pol.history[i].source for i in range(len(logged)) if i not in fenced)
     assert logged[fenced[-1] + 1 :].count("policy") > 0  # the policy drives again after the turn
-    with path.open("rb") as f:
-        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    meta = mcap_metadata(path)
     assert meta["nav2goal.run"]["fence_margin_m"] == "12.0"
     kinds = [c[1] for c in json.loads(meta["nav2goal.run"]["collisions_json"])]
     assert "edge" not in kinds
@@ -120,8 +118,7 @@ def _guarded_minute(
     pol = exploring_policy(policy, cfg.exploration)
     (path,) = simulate_exploration_logs(tmp_path, pol, config=cfg, sim_config=sim, world=world)
     logged = [m.ros_msg for m in read_ros2_messages(str(path), topics=["/cmd/action"])]
-    with path.open("rb") as f:
-        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    meta = mcap_metadata(path)
     return logged, list(pol.history), meta
 
 

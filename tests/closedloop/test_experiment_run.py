@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
-from mcap.reader import make_reader
 
 from pipelines.closedloop.config import ClosedLoopConfig
 from pipelines.closedloop.evaluate import make_policy
 from pipelines.closedloop.experiment import ExperimentConfig, run_experiment
 from storage import Lake
+from tests.closedloop.conftest import mcap_metadata
 
 
 @pytest.mark.slow
@@ -122,8 +122,7 @@ def test_quick_experiment_with_the_labelled_round(tmp_path: Path) -> None:
     assert set(samples.filter(pl.col("label_source") == "label")["action_source"]) == {"policy"}
     assert s5.runs["bc"] != first["run_dir"] and Path(s5.runs["bc"]).parent == out / "runs"
     (label_log,) = sorted((out / "logs" / "label").glob("*.mcap"))
-    with label_log.open("rb") as f:  # the labelled runs swam under the ceiling
-        meta = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+    meta = mcap_metadata(label_log)  # the labelled runs swam under the ceiling
     assert meta["nav2goal.run"]["altitude_ceiling_m"] == "3.5"
 
 
