@@ -123,6 +123,10 @@ class ExperimentConfig(BaseModel):
     #: how bc's distributions become classes in phase 2's runs (``CollectConfig.action``):
     #: 'sample', a seeded draw, or 'mean', the rounded expected class the episodes drive with
     explore_action: Literal["sample", "mean"] = "sample"
+    #: the expert labels the pitch of every frame of the exploration runs (their yaw stays the
+    #: executed one, which the hindsight goals explain), and the gc learns that pitch; False:
+    #: the executed pitch, the paper
+    explore_label_pitch: bool = False
     train_preset: str = "demo"
     #: nested overrides of the training preset, e.g. {"data": {"image_height": 48}}
     train_overrides: dict[str, Any] = Field(default_factory=dict)
@@ -366,10 +370,11 @@ def _process(
     cfg: ExperimentConfig,
     collision_cut_s: tuple[float, float] = (0.0, 0.0),
     labels: dict[Path, Path] | None = None,
+    label_heads: tuple[str, ...] = ("yaw", "pitch"),
 ) -> None:
     """Ingest ``logs`` into ``lake``, smooth, relabel; ``labels`` (log -> its label file of
-    ``t_ns, yaw_class, pitch_class``) override those logs' actions (one label file of them
-    all, with their log ids, beside the lake)."""
+    ``t_ns, yaw_class, pitch_class``) override those logs' ``label_heads`` (one label file of
+    them all, with their log ids, beside the lake)."""
     ids = {p: _call(f"ingest of {p}", st["ingest_log"], p, lake).log_id for p in logs}
     _call(f"odometry on {lake}", st["run_odometry"], lake)
     label_file = None
@@ -377,7 +382,7 @@ def _process(
         label_file = lake.parent / f"{lake.name}.labels.parquet"
         parts = [pl.read_parquet(f).with_columns(log_id=pl.lit(ids[p])) for p, f in labels.items()]
         pl.concat(parts).write_parquet(label_file)
-    join = st["JoinConfig"](collision_cut_s=collision_cut_s)
+    join = st["JoinConfig"](collision_cut_s=collision_cut_s, label_heads=label_heads)
     rc = st["RelabelConfig"](
         tau=cfg.tau, seed=cfg.seed, split_by="log", join=join, labels=label_file
     )
@@ -515,6 +520,12 @@ def run_experiment(
     secs["phase1"] = float(sum(bc["seconds"].values()))
     log(f"phase 1: bc {bc['run_id']} val yaw {bc['val_yaw']:.2f}, {bc['seconds']}")
 
+    def _pitch_labels(logs: list[Path]) -> tuple[dict[Path, Path] | None, tuple[str, ...]]:
+        """The expert's pitch labels of phase 2's exploration ``logs``, where asked for."""
+        if not config.explore_label_pitch:
+            return None, ("yaw", "pitch")
+        return {p: sim.label_path(p) for p in logs}, ("pitch",)
+
     # ---- phase 2: BC with and without exploration
     def phase2() -> dict[str, Any]:
         t0 = time.perf_counter()
@@ -523,15 +534,16 @@ def run_experiment(
             first_run=100, world=config.world, exploration=config.exploration,
             mc_samples=config.mc_samples, fence_margin_m=config.explore_fence_m,
             obstacle_shield=config.explore_shield, action=config.explore_action,
-            altitude_ceiling_m=config.explore_ceiling_m,
+            altitude_ceiling_m=config.explore_ceiling_m, label=config.explore_label_pitch,
         )  # fmt: skip
         explore_logs = simulate_exploration_logs(
             out / "logs" / "explore", bc["run_dir"], config=collect, sim_config=sim_cfg,
             world=world,
         )  # fmt: skip
         plain = collect.model_copy(
-            update={"explore": False, "n_logs": config.plain_logs or config.explore_logs}
-        )
+            update={"explore": False, "n_logs": config.plain_logs or config.explore_logs,
+                    "label": False}
+        )  # fmt: skip
         plain_logs = simulate_exploration_logs(
             out / "logs" / "bc_plain", bc["run_dir"], config=plain, sim_config=sim_cfg,
             world=world,
@@ -539,7 +551,8 @@ def run_experiment(
         t_sim = time.perf_counter() - t0
         for d in (lake, out / "lake_bc_plain"):  # a rebuilt phase 2 does not mix in the old
             _clear_experiment_lake(d, out / "logs")
-        _process(st, explore_logs, lake, config, config.phase2_collision_cut_s)
+        _process(st, explore_logs, lake, config, config.phase2_collision_cut_s,
+                 *_pitch_labels(explore_logs))  # fmt: skip
         _process(st, plain_logs, out / "lake_bc_plain", config, config.phase2_collision_cut_s)
         return {"seconds": {"simulate": t_sim, "process": time.perf_counter() - t0 - t_sim}}
 
@@ -567,7 +580,9 @@ def run_experiment(
             logs = [
                 p for d in ("expert", "explore") for p in sorted((out / "logs" / d).glob("*.mcap"))
             ]
-            _process(st, logs, gc_lake, config, config.phase2_collision_cut_s)
+            explored = [p for p in logs if p.parent.name == "explore"]
+            _process(st, logs, gc_lake, config, config.phase2_collision_cut_s,
+                     *_pitch_labels(explored))  # fmt: skip
             return {"logs": len(logs), "seconds": time.perf_counter() - t0}
 
         built = _cached(out, "gc_lake", key, build_gc_lake, log)

@@ -32,6 +32,9 @@ def relabel(
     labels: Annotated[
         Path | None, typer.Option(help="human label file (CSV or Parquet) overriding actions")
     ] = None,
+    label_heads: Annotated[
+        str, typer.Option(help="the heads the labels override: yaw,pitch|yaw|pitch")
+    ] = "yaw,pitch",
     split_by: Annotated[str, typer.Option(help="split unit: log|segment")] = "log",
     val_fraction: Annotated[float, typer.Option(help="share of validation units")] = 0.2,
     negative_fraction: Annotated[float, typer.Option(help="share of negative goals")] = 0.0,
@@ -71,6 +74,7 @@ def relabel(
                 max_gap_ns=int(round(max_gap_s * 1e9)),
                 max_sigma_xy_m=max_sigma_m,
                 collision_cut_s=collision_cut,
+                label_heads=tuple(h.strip() for h in label_heads.split(",")),
             ),
         )
     except ValidationError as e:

@@ -36,6 +36,9 @@ class JoinConfig(BaseModel):
     label_tolerance_ns: int = Field(
         default=1_000_000, ge=0, description="max |frame - label t_ns| ns"
     )
+    #: the heads a label overrides: both (a human label file), or one, the other kept as
+    #: logged (a frame without a logged action then makes no sample)
+    label_heads: tuple[Literal["yaw", "pitch"], ...] = Field(default=("yaw", "pitch"), min_length=1)
     max_gap_ns: int = Field(default=500_000_000, gt=0, description="a longer gap ends a segment")
     max_sigma_xy_m: float = Field(
         default=1.0, gt=0, description="samples with sigma_xy above this (m) are quality_ok = false"
@@ -49,6 +52,13 @@ class JoinConfig(BaseModel):
     #: reef teach no policy, and no hindsight goal is drawn across a contact. (0, 0): keep all
     collision_cut_s: tuple[float, float] = Field(default=(0.0, 0.0))
     collision_kinds: tuple[str, ...] = Field(default=("terrain",), min_length=1)
+
+    @field_validator("label_heads")
+    @classmethod
+    def _heads_once(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        if len(set(v)) != len(v):
+            raise ValueError(f"a head named twice in {list(v)}")
+        return v
 
     @field_validator("collision_cut_s")
     @classmethod

@@ -130,7 +130,7 @@ def build_samples(
     pitch_class, source``; ``poses``: ``t_ns, x, y, z, qw, qx, qy, qz, sigma_x, sigma_y`` of
     the configured kind; ``labels`` (optional, this log's rows): ``frame_idx`` or ``t_ns``
     with ``yaw_class, pitch_class``, overriding the logged action (``label_source`` =
-    'label'). Frames with neither action nor label within tolerance, or with no finite pose
+    'label'; only ``config.label_heads`` of it, the others kept as logged). Frames with neither action nor label within tolerance, or with no finite pose
     within tolerance, are dropped. ``collisions_ns``: the log's logged collision times; with
     ``config.collision_cut_s`` the frames around each are dropped and their segment split
     there. Output sorted by ``t_ns``.
@@ -155,7 +155,10 @@ def build_samples(
         act, on="t_ns", strategy=config.action_strategy, tolerance=config.action_tolerance_ns
     ).join_asof(ps, on="t_ns", strategy="nearest", tolerance=config.pose_tolerance_ns)
     labelled = pl.col("label_yaw").is_not_null() & pl.col("label_pitch").is_not_null()
-    has_action = labelled | pl.col("act_yaw").is_not_null()
+    both = set(config.label_heads) == {"yaw", "pitch"}
+    has_action = (labelled if both else pl.lit(False)) | pl.col("act_yaw").is_not_null()
+    label_yaw = labelled & pl.lit("yaw" in config.label_heads)
+    label_pitch = labelled & pl.lit("pitch" in config.label_heads)
     yaw = yaw_from_quaternion(*(df[c].to_numpy() for c in ("qw", "qx", "qy", "qz")))
     df = df.with_columns(pl.Series("yaw", yaw, pl.Float64).fill_nan(None))
     finite = pl.col("_has_pose").is_not_null() & pl.all_horizontal(
@@ -163,7 +166,8 @@ def build_samples(
     )
     n_no_action = df.filter(~has_action).height
     n_no_pose = df.filter(has_action & ~finite).height
-    action_times = np.concatenate([act["t_ns"].to_numpy(), df.filter(labelled)["t_ns"].to_numpy()])
+    label_times = df.filter(labelled)["t_ns"].to_numpy() if both else np.empty(0, np.int64)
+    action_times = np.concatenate([act["t_ns"].to_numpy(), label_times])
     df = df.filter(has_action & finite)
     before_ns, after_ns = (int(round(v * 1e9)) for v in config.collision_cut_s)
     coll = np.asarray(collisions_ns if collisions_ns is not None else [], dtype=np.int64)
@@ -183,8 +187,8 @@ def build_samples(
     sigma_xy = (pl.col("sigma_x") ** 2 + pl.col("sigma_y") ** 2).sqrt()
     out = df.with_columns(
         pl.lit(log_id, pl.String).alias("log_id"),
-        pl.when(labelled).then("label_yaw").otherwise("act_yaw").alias("yaw_class"),
-        pl.when(labelled).then("label_pitch").otherwise("act_pitch").alias("pitch_class"),
+        pl.when(label_yaw).then("label_yaw").otherwise("act_yaw").alias("yaw_class"),
+        pl.when(label_pitch).then("label_pitch").otherwise("act_pitch").alias("pitch_class"),
         pl.Series("segment_id", seg, pl.Int32),
         pl.Series("step", step, pl.Int32),
         sigma_xy.alias("sigma_xy"),

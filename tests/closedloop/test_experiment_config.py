@@ -87,7 +87,7 @@ def test_phase1_key_keeps_the_bc_when_only_phase_2_changes() -> None:
 
     med = ExperimentConfig.scale("medium")
     for change in ({"explore_fence_m": None}, {"explore_shield": True},
-                   {"explore_ceiling_m": 4.0}, {"explore_minutes": 1.0}, {"plain_logs": 3},
+                   {"explore_ceiling_m": 4.0}, {"explore_label_pitch": True}, {"explore_minutes": 1.0}, {"plain_logs": 3},
                    {"exploration": ExplorationConfig(seed=5)},
                    {"phase2_collision_cut_s": (6.0, 2.0)}):  # fmt: skip
         other = med.model_copy(update=change)
