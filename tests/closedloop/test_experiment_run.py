@@ -125,6 +125,26 @@ def test_quick_experiment_with_the_labelled_round(tmp_path: Path) -> None:
     meta = mcap_metadata(label_log)  # the labelled runs swam under the ceiling
     assert meta["nav2goal.run"]["altitude_ceiling_m"] == "3.5"
 
+    # phase 2's pitch labelled by the expert: phase 1 reused, the same runs (the labeller draws
+    # from a generator of its own), their yaw as executed and their pitch the expert's
+    key = ["log_id", "t_ns"]
+    executed = Lake(lake).read("samples").select(*key, "yaw_class", "pitch_class")
+    pitch: list[str] = []
+    s7 = run_experiment(lake, out_dir=out, config=cfg.model_copy(update={
+        "explore_label_pitch": True}), log=pitch.append)  # fmt: skip
+    assert sum("reusing" in m for m in pitch) == 2 and s7.runs["gc"] != s5.runs["gc"]
+    relabelled = Lake(lake).read("samples")
+    assert set(relabelled["label_source"]) == {"label"}
+    labels = pl.read_parquet(tmp_path / "lake.labels.parquet")  # the runs', with their log ids
+    assert set(labels["log_id"]) == set(executed["log_id"])
+    both = executed.join(relabelled, on=key, suffix="_new").join(labels, on=key, suffix="_expert")
+    assert both.height == executed.height == relabelled.height
+    assert (both["yaw_class"] == both["yaw_class_new"]).all()
+    assert (both["pitch_class_new"] == both["pitch_class_expert"]).all()
+    assert (both["pitch_class"] != both["pitch_class_new"]).any()
+    plain = Lake(out / "lake_bc_plain").read("samples")
+    assert set(plain["label_source"]) == {"action"}  # the contrast keeps what it executed
+
 
 def test_a_rebuilt_phase_empties_only_a_lake_of_its_own_logs(tmp_path: Path) -> None:
     """Before a rebuilt phase 2 the experiment's lake is emptied when all its logs came from

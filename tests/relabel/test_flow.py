@@ -208,6 +208,10 @@ def test_cli(lake_factory: Factory, tmp_path: Path) -> None:
             ],
             "labels",
         ),
+        (
+            ["--lake", str(lake.root), "--tau", "3", "--seed", "1", "--label-heads", "pitch,roll"],
+            "label_heads",
+        ),
     ]:
         r = runner.invoke(app, ["relabel", *args])
         assert r.exit_code == 1, r.output

@@ -145,6 +145,31 @@ def test_labels_override_actions_and_fill_frames_without_actions(
     assert s.filter(pl.col("frame_idx") == 30)["yaw_class"].item() == -2
 
 
+def test_labels_of_one_head_keep_the_other_as_logged(
+    lake_factory: Callable[..., tuple[Lake, list[SynthLog]]],
+) -> None:
+    lake, (log,) = lake_factory(n_logs=1, n=60, action_gaps=((20, 60),))
+    fr, act, ps = _inputs(lake, log.log_id)
+    lab = validate_labels(
+        pl.DataFrame(
+            {"log_id": log.log_id, "frame_idx": range(10, 50), "yaw_class": 3, "pitch_class": -3}
+        )
+    )
+    s, rep = build_samples(log.log_id, fr, act, ps, JoinConfig(label_heads=("pitch",)), lab)
+    # a label where no action was logged makes no sample: its yaw would be nobody's
+    assert s["frame_idx"].to_list() == list(range(20))
+    np.testing.assert_array_equal(s["yaw_class"].to_numpy(), log.yaw_class[:20])
+    np.testing.assert_array_equal(s["pitch_class"].to_numpy()[:10], log.pitch_class[:10])
+    assert set(s["pitch_class"].to_list()[10:]) == {-3}
+    assert s["label_source"].to_list() == ["action"] * 10 + ["label"] * 10
+    assert rep.n_labelled == 10 and rep.dropped_no_action == 40
+    s, _ = build_samples(log.log_id, fr, act, ps, JoinConfig(label_heads=("yaw",)), lab)
+    assert set(s["yaw_class"].to_list()[10:]) == {3}
+    np.testing.assert_array_equal(s["pitch_class"].to_numpy(), log.pitch_class[:20])
+    with pytest.raises(ValueError, match="named twice"):
+        JoinConfig(label_heads=("pitch", "pitch"))
+
+
 @pytest.mark.parametrize(
     ("bad", "match"),
     [
