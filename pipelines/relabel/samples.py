@@ -129,10 +129,11 @@ def build_samples(
     ``frames``: ``t_ns, frame_idx`` of the configured camera; ``actions``: ``t_ns, yaw_class,
     pitch_class, source``; ``poses``: ``t_ns, x, y, z, qw, qx, qy, qz, sigma_x, sigma_y`` of
     the configured kind; ``labels`` (optional, this log's rows): ``frame_idx`` or ``t_ns``
-    with ``yaw_class, pitch_class``, overriding the logged action (``label_source`` =
-    'label'; only ``config.label_heads`` of it, the others kept as logged). Frames with neither action nor label within tolerance, or with no finite pose
-    within tolerance, are dropped. ``collisions_ns``: the log's logged collision times; with
-    ``config.collision_cut_s`` the frames around each are dropped and their segment split
+    with ``yaw_class, pitch_class``, overriding the logged action's ``config.label_heads``
+    (the others kept as logged; ``label_source`` = 'label'). Frames with neither action nor
+    label within tolerance (with one head labelled: with no logged action), or with no finite
+    pose within tolerance, are dropped. ``collisions_ns``: the log's logged collision times;
+    with ``config.collision_cut_s`` the frames around each are dropped and their segment split
     there. Output sorted by ``t_ns``.
     """
     fr = frames.select(pl.col("t_ns").cast(pl.Int64), pl.col("frame_idx").cast(pl.Int64))
