@@ -4,11 +4,11 @@
 
 For every log of every lake that holds ``ground_truth`` and the simulator's ``nav2goal.world``
 record (so the terrain can be rebuilt), VO is recomputed (the ``vo`` table keeps no points) and
-each tracked keyframe's raw estimate (the nearest cone
-point over the sonar range, scale.scale_estimate with the stage's default config) is split
-into four factors whose product is exactly its error against the true scale
-(evaluation.true_scales), ``raw / true = dm / r``, all distances in metres from the true
-camera pose:
+each tracked keyframe's raw estimate (the nearest cone point over the sonar range,
+scale.scale_estimate with the stage's default config) is split into four factors whose product
+is exactly its error against the true scale (evaluation.true_scales), ``raw / true = dm / r``,
+all distances in metres from the true camera pose (the simulator's down camera sits at the
+body origin):
 
 - ``vo``: ``dm / tmin``, the nearest cone point's distance (its units times the true baseline)
   over the true range along the cone points' own directions: the pair's triangulation;
