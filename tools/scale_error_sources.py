@@ -27,20 +27,22 @@ from __future__ import annotations
 
 import os
 import sys
+from dataclasses import dataclass
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
+import polars as pl  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 
 from pipelines.odometry import scale as sc  # noqa: E402
-from pipelines.odometry.config import OdometryConfig  # noqa: E402
+from pipelines.odometry.config import OdometryConfig, ScaleConfig  # noqa: E402
 from pipelines.odometry.evaluation import true_scales  # noqa: E402
 from pipelines.odometry.geometry import R_BC_DOWN  # noqa: E402
-from pipelines.odometry.run import _ns_to_s, prepare_log  # noqa: E402
+from pipelines.odometry.run import PreparedLog, _ns_to_s, prepare_log  # noqa: E402
 from pipelines.odometry.vo import VOKeyframes  # noqa: E402
 from storage import Lake  # noqa: E402
 
@@ -70,20 +72,43 @@ def rotation_parallax(kf: VOKeyframes, kf_s: F64, gt_t: F64, gt_q: F64, gt_p: F6
     return out
 
 
-def log_report(lake: Lake, log_id: str) -> list[float]:
+@dataclass(frozen=True)
+class RecomputedLog:
+    """A simulated log's VO recomputed as the stage does (default config, ``force``), with its
+    ground truth and the sonar range at each keyframe (interpolated as the stage does)."""
+
+    prep: PreparedLog
+    scale_cfg: ScaleConfig
+    kf_s: F64  # keyframe times, s since the first IMU sample
+    gt: pl.DataFrame
+    gt_t: F64  # ground-truth times, s
+    gt_p: F64  # ground-truth positions (n, 3), world metres
+    truth: F64  # true scale per keyframe pair, 1/m (evaluation.true_scales)
+    r: F64  # sonar range at each keyframe, m (NaN without a valid reading)
+
+
+def recompute_log(lake: Lake, log_id: str) -> RecomputedLog:
+    """VO, ground truth and sonar of one log, as both tools here need them."""
     cfg = OdometryConfig()
     cfg = cfg.model_copy(update={"vo": cfg.vo.model_copy(update={"force": True})})
     prep = prepare_log(lake, log_id, cfg)
-    kf, s = prep.kf, cfg.scale
-    kf_s = _ns_to_s(kf.t_ns, prep.t0)
+    kf_s = _ns_to_s(prep.kf.t_ns, prep.t0)
     gt = lake.read("ground_truth", log_id)
     gt_t = _ns_to_s(gt["t_ns"].to_numpy(), prep.t0)
     gt_p = gt.select("x", "y", "z").to_numpy()
-    truth = true_scales(kf_s, gt_t, gt_p)
     son = lake.read("sonar", log_id)
     ok = son["valid"].to_numpy() & np.isfinite(son["range_m"].to_numpy())
     r = sc.sonar_at(kf_s, _ns_to_s(son["t_ns"].to_numpy(), prep.t0)[ok],
-                    son["range_m"].to_numpy()[ok], s.max_sonar_gap_s)  # fmt: skip
+                    son["range_m"].to_numpy()[ok], cfg.scale.max_sonar_gap_s)  # fmt: skip
+    return RecomputedLog(prep, cfg.scale, kf_s, gt, gt_t, gt_p, true_scales(kf_s, gt_t, gt_p), r)
+
+
+def log_report(lake: Lake, log_id: str) -> list[float]:
+    lg = recompute_log(lake, log_id)
+    prep, s, kf_s, gt, gt_t, gt_p, truth, r = (
+        lg.prep, lg.scale_cfg, lg.kf_s, lg.gt, lg.gt_t, lg.gt_p, lg.truth, lg.r
+    )  # fmt: skip
+    kf = prep.kf
     rho, sig = sc.keyframe_ratio_stats(kf, s.min_shared_tracks)  # as scale.vo_scales
     raw = prep.scale_raw  # the pipeline's own estimates, before smoothing
     rho_true = np.where(np.isfinite(rho), np.r_[np.nan, truth[1:] / truth[:-1]], np.nan)

@@ -38,17 +38,16 @@ from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.dirname(__file__))  # scale_error_sources, beside it
 
 import numpy as np  # noqa: E402
 import polars as pl  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
+from scale_error_sources import recompute_log  # noqa: E402
 from scipy.spatial.transform import Rotation, Slerp  # noqa: E402
 
 from pipelines.odometry import scale as sc  # noqa: E402
-from pipelines.odometry.config import OdometryConfig  # noqa: E402
-from pipelines.odometry.evaluation import true_scales  # noqa: E402
 from pipelines.odometry.geometry import R_BC_DOWN  # noqa: E402
-from pipelines.odometry.run import _ns_to_s, prepare_log  # noqa: E402
 from pipelines.sim.raycast import cast_rays_steep  # noqa: E402
 from pipelines.sim.sensors import sonar_cone  # noqa: E402
 from pipelines.sim.world import World  # noqa: E402
@@ -64,19 +63,11 @@ def factors(lake: Lake, log_id: str) -> dict[str, Any]:
     (bridged, with standard errors) and the tracked flag, all as the stage computes them."""
     meta = json.loads(lake.read("logs").filter(pl.col("log_id") == log_id)["metadata_json"][0])
     world = World.from_metadata(meta)
-    cfg = OdometryConfig()
-    cfg = cfg.model_copy(update={"vo": cfg.vo.model_copy(update={"force": True})})
-    prep = prepare_log(lake, log_id, cfg)
-    kf, s = prep.kf, cfg.scale
-    kf_s = _ns_to_s(kf.t_ns, prep.t0)
-    gt = lake.read("ground_truth", log_id)
-    gt_t = _ns_to_s(gt["t_ns"].to_numpy(), prep.t0)
-    gt_p = gt.select("x", "y", "z").to_numpy()
-    truth = true_scales(kf_s, gt_t, gt_p)
-    son = lake.read("sonar", log_id)
-    ok = son["valid"].to_numpy() & np.isfinite(son["range_m"].to_numpy())
-    r = sc.sonar_at(kf_s, _ns_to_s(son["t_ns"].to_numpy(), prep.t0)[ok],
-                    son["range_m"].to_numpy()[ok], s.max_sonar_gap_s)  # fmt: skip
+    lg = recompute_log(lake, log_id)
+    prep, s, kf_s, gt, gt_t, gt_p, truth, r = (
+        lg.prep, lg.scale_cfg, lg.kf_s, lg.gt, lg.gt_t, lg.gt_p, lg.truth, lg.r
+    )  # fmt: skip
+    kf = prep.kf
     q = gt.select("qx", "qy", "qz", "qw").to_numpy()
     rot = Slerp(gt_t, Rotation.from_quat(q))(np.clip(kf_s, gt_t[0], gt_t[-1])).as_matrix()
     pos = np.column_stack([np.interp(kf_s, gt_t, gt_p[:, i]) for i in range(3)])
@@ -102,10 +93,10 @@ def factors(lake: Lake, log_id: str) -> dict[str, Any]:
                 kf_tracked=kf.tracked, cfg=s)  # fmt: skip
 
 
-def report(lake: Lake, log_id: str, tol: float = 0.05) -> dict[str, int]:
-    """Print the factors' percentiles and the first pass's misses with each factor removed;
-    return the count of misses per the factor whose removal alone mends them."""
-    d = factors(lake, log_id)
+def report(log_id: str, d: dict[str, Any], tol: float = 0.05) -> dict[str, int]:
+    """Print the factors' percentiles (``d``: :func:`factors`) and the first pass's misses
+    with each factor removed; return the count of misses per the factor whose removal alone
+    mends them."""
     f, truth, raw, tracked = d["f"], d["truth"], d["raw"], d["tracked"]
     has = np.all(np.isfinite(f), axis=1)
     print(
@@ -149,7 +140,7 @@ def main(lakes: list[str]) -> None:
     for root in lakes:
         lake = Lake(root)
         for log_id in sorted(set(lake.keys("ground_truth")) & set(lake.keys("frames"))):
-            for n, c in report(lake, log_id).items():
+            for n, c in report(log_id, factors(lake, log_id)).items():
                 total[n] = total.get(n, 0) + c
     print("\nall logs, first-pass misses mended by removing one factor: "
           + ", ".join(f"{n} {c}" for n, c in total.items()))  # fmt: skip

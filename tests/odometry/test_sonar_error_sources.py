@@ -35,5 +35,5 @@ def test_factors_multiply_to_the_raw_estimates_error(tmp_path: Path) -> None:
     assert np.all(f[has, 1] > -0.01)  # cover: no VO point nearer than the terrain's nearest
     assert np.all(f[has, 2] < 1e-3)  # sampling: 49 rays never find nearer than the dense cone
     assert np.median(np.abs(f[has, 0])) < 0.03  # the points lie on the terrain
-    counts = tool.report(Lake(tmp_path / "lake"), log_id)
+    counts = tool.report(log_id, d)
     assert set(counts) == {"vo", "cover", "sampling", "noise", "none alone"}
